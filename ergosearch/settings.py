@@ -147,6 +147,8 @@ SCHEMA: dict[str, Any] = {
         "base": Key("point", None, "Take-off and landing point (domain coordinates: m, or lon/lat for geojson).",
                     "m or deg", nullable=True),
         "return_to_base": Key("bool", False, "Fly back so as to land within the endurance (searching on the way)."),
+        "schedule": Key("any", None, "Instead of delay/flights/endurance/break: the flights as a list of "
+                        "[take-off, landing] times from the loss of the targets.", "s"),
     },
 }
 
@@ -278,6 +280,23 @@ def _cross_check(s: dict, source: str) -> None:
     m = s["mission"]
     if m["flights"] > 1 and m["endurance"] <= 0:
         raise SettingsError(f"{source}: mission.endurance: must be > 0 s when mission.flights > 1")
+    if m["schedule"] is not None:
+        sch = m["schedule"]
+        if not (isinstance(sch, list) and sch):
+            raise SettingsError(f"{source}: mission.schedule: must be null or a list of [take-off, landing] times "
+                                f"(s), got {sch!r}")
+        previous = -math.inf
+        for i, f in enumerate(sch):
+            where = f"{source}: mission.schedule.{i}"
+            if not (isinstance(f, list) and len(f) == 2 and all(_is_number(v) for v in f)):
+                raise SettingsError(f"{where}: must be a pair [take-off, landing] of times (s), got {f!r}")
+            if f[1] <= f[0]:
+                raise SettingsError(f"{where}: the flight lands (t = {f[1]:g} s) before it takes off (t = {f[0]:g} s)")
+            if f[0] < 0 or f[0] < previous:
+                raise SettingsError(f"{where}: take-off at t = {f[0]:g} s must be >= 0 and not before the previous "
+                                    f"landing (t = {previous:g} s)")
+            previous = f[1]
+        m["schedule"] = [[float(a), float(b)] for a, b in sch]
 
 
 def validate(data: Any, source: str = "search set-up") -> dict:
