@@ -27,7 +27,7 @@ demo: $(STAMP)
 	$(ES) init cavity $(DEMO) --force --set mesh.fvm_cell_size=0.01 --set mesh.fem_size=0.02 \
 		--set control.duration=60 --set targets.count=200
 	$(ES) run $(DEMO) --restart
-	$(ES) report $(DEMO) || echo "(report: not implemented yet in this version)"
+	$(ES) report $(DEMO)
 
 ## openfoam: Debian's OpenFOAM (v1912), the reference the tests check against
 openfoam:

@@ -129,20 +129,67 @@ def run(
 
 @app.command()
 def report(
-    cases: list[Path] = typer.Argument(..., help="One or more case folders (several: overlaid)."),
-    time: Optional[float] = typer.Option(None, "--time", help="Time to draw, s (default: the latest)."),
+    cases: list[Path] = typer.Argument(..., help="One or more case folders (several: eta and kappa overlaid)."),
+    time: Optional[float] = typer.Option(None, "--time", help="Time to draw, s: a written time directory "
+                                                              "(default: the latest). Several cases: marked."),
+    animate: bool = typer.Option(False, "--animate", help="Also an animation of the domain over every written "
+                                                          "time (CASE/report/search.gif; search.mp4 where ffmpeg "
+                                                          "is on PATH)."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Several cases: the overlay PNG to write "
+                                                           "(default: CASE_A/report/overlay.png)."),
 ) -> None:
-    """Figures and tables of a finished or running case."""
-    from .case import Case
+    """Figures and tables of a finished or running case, into CASE/report/: the domain at a time
+    (potential, coast, flow, agents, targets, base), eta and kappa over time, the time per step,
+    VTK files of m and u for ParaView, report.json. Several cases: one overlay figure of eta and kappa."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from .report import Run, make_report, overlay
 
     try:
-        for case in cases:
-            Case(case).settings
+        if len(cases) > 1:
+            if animate:
+                raise ValueError("--animate draws one case: give a single case folder")
+            rep = overlay(cases, out, time)
+        else:
+            if out is not None:
+                raise ValueError("--out is for several cases (the overlay figure); one case writes into CASE/report/")
+            one = Run(cases[0])
+            one.select_time(time)  # bad input fails here, before any progress display
+            with Progress(TextColumn("[progress.description]{task.description}"), BarColumn(),
+                          TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(),
+                          console=console, transient=True) as progress:
+                task = progress.add_task(f"report {cases[0]}", total=None)
+
+                def say(what: str, done: int, total: Optional[int]) -> None:
+                    progress.update(task, description=f"report {cases[0]}: {what}", completed=done, total=total)
+
+                rep = make_report(one, time, animate, progress=say)
     except (SettingsError, CaseFileError, ValueError) as exc:
         _fail(str(exc))
         return
-    err.print("[yellow]report is not implemented yet[/yellow]")
-    raise typer.Exit(code=1)
+    if len(cases) > 1:
+        table = Table(title="overlay")
+        for col in ("case", "method", "time (s)", "eta", "kappa", "detected", "outflow", "eta - kappa"):
+            table.add_column(col, justify="left" if col in ("case", "method") else "right")
+        for c in rep.summary["cases"]:
+            table.add_row(c["case"], c["method"], f"{c['time']:g}", f"{c['eta']:.4f}", f"{c['kappa']:.4f}",
+                          f"{c['detected']:.4f}", f"{c['outflow']:.4f}", f"{c['eta_minus_kappa']:+.4f}")
+    else:
+        s = rep.summary
+        table = Table(title=f"report {cases[0]} ({s['name']}, {s['method']})", show_header=False)
+        table.add_row("time", f"{s['time']:g} s of {s['duration']:g} s ({s['steps']} control steps"
+                              f"{'' if s['finished'] else ', not finished'})")
+        table.add_row("eta (1 - integral of m)", f"{s['eta']:.4f}")
+        table.add_row("kappa (targets detected)", f"{s['kappa']:.4f} ({s['targets_detected']} of {s['targets']})")
+        table.add_row("eta - kappa", f"{s['eta_minus_kappa']:+.4f}")
+        table.add_row("probability detected / out", f"{s['detected']:.4f} / {s['outflow']:.4f}")
+        if "max_step_seconds" in s:
+            table.add_row("time per step (median / max)", f"{1000 * s['median_step_seconds']:.2f} / "
+                          f"{1000 * s['max_step_seconds']:.2f} ms (dt = {1000 * s['dt']:g} ms)")
+        table.add_row("drawn time", f"t = {rep.time:g} s")
+    console.print(table)
+    for f in rep.files:
+        console.print(f"wrote {f}", highlight=False)
 
 
 def main() -> None:  # pragma: no cover
