@@ -337,6 +337,53 @@ class Avoidance:
         self.modified = np.zeros(len(c), dtype=bool)
         self.fallback = np.zeros(len(c), dtype=bool)
 
+    def add(self, x: float, y: float, theta: float) -> None:
+        """Commit one more agent (a take-off) at (x, y) m, heading theta rad, as the last one.
+
+        Its circle (left or right, the one with more slack) must be clear of the boundary and
+        2R + delta from every committed centre; raises ValueError otherwise (the invariant
+        then holds for all agents, the new one included)."""
+        if self._centres is None:
+            self.start(np.zeros(0), np.zeros(0), np.zeros(0))
+        z, th = self._local(x, y, theta)
+        R, d, m = self.r_min, self.clearance, self._margin
+        cand = z[0] + np.array([1.0, -1.0])[:, None] * R * _normal(th)[0]
+        best, slack = -1, -np.inf
+        for k, (cx, cy) in enumerate(cand):
+            sb = _min_distance(cx, cy, self._seg) - (R + d + m)
+            sa = (np.min(np.hypot(*(self._centres - cand[k]).T)) - (2 * R + d + m)) if len(self._centres) else np.inf
+            s = min(sb, sa)
+            inside = shapely.contains_xy(self.water, cx + self._origin[0], cy + self._origin[1])
+            if inside and s >= 0 and s > slack:
+                best, slack = k, s
+        if best < 0:
+            raise ValueError(f"Avoidance.add: no clear escape circle for an agent at ({float(x):.9g}, {float(y):.9g}) m")
+        self._centres = np.ascontiguousarray(np.vstack([self._centres, cand[best][None]]))
+        self._sides = np.append(self._sides, 1 if best == 0 else -1).astype(int)
+        self.modified = np.append(self.modified, False)
+        self.fallback = np.append(self.fallback, False)
+
+    def keep(self, mask: np.ndarray) -> None:
+        """Keep only the agents where mask (n,) is True (landings); the order is kept."""
+        mask = np.asarray(mask, dtype=bool)
+        if self._centres is None or len(mask) != len(self._centres):
+            raise ValueError("Avoidance.keep: need one flag per committed agent")
+        self._centres = np.ascontiguousarray(self._centres[mask])
+        self._sides = self._sides[mask]
+        self.modified, self.fallback = self.modified[mask], self.fallback[mask]
+
+    def free_places(self, base_xy: tuple[float, float], k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Up to k launch states (x, y m, theta rad) near base_xy, nearest first, whose left circle
+        is admissible and 2R + delta clear of every committed circle (for take-offs)."""
+        n_up = 0 if self._centres is None else len(self._centres)
+        x, y, th = self.launch_states(base_xy, n_up + k)
+        if n_up:
+            centre = np.column_stack([x, y]) + self.r_min * _normal(th) - self._origin
+            sep = np.hypot(centre[:, None, 0] - self._centres[None, :, 0], centre[:, None, 1] - self._centres[None, :, 1])
+            ok = sep.min(axis=1) >= 2 * self.r_min + self.clearance + 2 * self._margin
+            x, y, th = x[ok], y[ok], th[ok]
+        return x[:k], y[:k], th[:k]
+
     def _assign_sides(self, cand: np.ndarray, allowed: np.ndarray, dist: np.ndarray) -> np.ndarray:
         """Side index (0 left, 1 right) per agent with all chosen centres 2R + delta apart (depth-first search)."""
         n = len(cand)

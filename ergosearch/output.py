@@ -26,7 +26,7 @@ __all__ = ["METRICS", "AGENTS", "TIMING", "CsvLog", "TimeState", "write_time", "
            "clear_after", "write_targets"]
 
 METRICS = ["time", "eta", "kappa", "detected", "outflow", "remaining", "targets_out", "flying"]
-AGENTS = ["time", "agent", "x", "y", "theta", "omega"]
+AGENTS = ["time", "agent", "x", "y", "theta", "omega", "flight"]
 TIMING = ["time", "potential", "avoidance", "sensing", "transport", "targets", "total"]
 
 

@@ -24,6 +24,7 @@ from . import settings as settings_mod
 from .agents import advance, heading_rate
 from .avoidance import Avoidance
 from .case import Case, areas_in_metres, domain_from_settings, time_name
+from .mission import flights, resolve_base, return_time
 from .output import (AGENTS, METRICS, TIMING, CsvLog, TimeState, clear_after, latest_time, read_time, write_targets,
                      write_time)
 from .potential import Potential
@@ -50,6 +51,8 @@ class RunSummary:
     seconds: float
     max_step_seconds: float
     metrics: Path
+    flights: int = 0
+    landed_late: int = 0
 
 
 def effective_settings(case: Case, method: str | None, overrides: list[str]) -> dict:
@@ -92,10 +95,32 @@ class Search:
         self.avoid = Avoidance(self.domain.water, float(ag["min_turn_radius"]), float(ag["clearance"]), self.v, self.dt)
         self.sigma = float(s["targets"]["sigma"])
         self.n_targets = int(s["targets"]["count"])
+        # the mission: flights, base, landing zone
+        self.n_agents = int(ag["count"])
+        self.flights = flights(s["mission"], float(ctl["duration"]))
+        self.return_to_base = bool(s["mission"]["return_to_base"])
+        self.r_min = float(ag["min_turn_radius"])
+        lonlat = s["domain"]["kind"] == "geojson"
+        tol = 2 * self.r_min + float(ag["clearance"])
+        base = resolve_base(s["mission"]["base"], self.domain, lonlat, tol)
+        if base is None:
+            x0, y0, x1, y1 = self.domain.water.bounds
+            base = (0.5 * (x0 + x1), y0 + 0.1 * (y1 - y0))
+        self.base = base
+        self.fixed_start = ag["start"] is not None
+        if not self.fixed_start:
+            try:
+                px, py, _ = self.avoid.launch_states(base, 1)
+            except ValueError as exc:
+                raise ValueError(f"mission.base: {exc}") from None
+            # landing zone: where the nearest launch place is, plus a turn
+            self.land_radius = float(np.hypot(px[0] - base[0], py[0] - base[1])) + 2 * self.r_min
+        else:
+            self.land_radius = 2 * self.r_min
 
     # -- state ----------------------------------------------------------------------------------
     def reset(self) -> None:
-        """The state at t = 0: m0, the targets drawn, the agents at their start states."""
+        """The state at t = 0: m0, the targets drawn, nobody flying yet."""
         s = self.s
         self.t, self.k = 0.0, 0
         self.m = self.case.m0.copy()
@@ -104,28 +129,72 @@ class Search:
         areas = areas_in_metres(s, self.domain.projection)
         outer = None if self.domain.outer_is_wall else self.domain.outer
         self.targets = Targets.draw(areas, self.n_targets, self.domain.water, self.rng, outer=outer)
-        self.x, self.y, self.theta = self._start_states()
-        self.avoid.start(self.x, self.y, self.theta)
-        self.omega = np.zeros(len(self.x))
+        n = self.n_agents
+        self.x, self.y, self.theta = np.full(n, self.base[0]), np.full(n, self.base[1]), np.zeros(n)
+        self.omega = np.zeros(n)
+        self.flight = np.zeros(n, dtype=int)  # flight number while airborne, 0 on the ground
+        self.launched = np.zeros(n, dtype=int)  # last flight each agent took off for
+        self.homing = np.zeros(n, dtype=bool)
+        self.late = 0
+        self.avoid.start(np.zeros(0), np.zeros(0), np.zeros(0))
+        self._mission()  # take-offs at t = 0 show in the first rows
 
-    def _start_states(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        ag = self.s["agents"]
-        if ag["start"] is not None:
-            st = np.asarray(ag["start"], dtype=float)
-            return st[:, 0].copy(), st[:, 1].copy(), np.radians(st[:, 2])
-        x0, y0, x1, y1 = self.domain.water.bounds
-        base = self.s["mission"]["base"]
-        if base is not None and self.s["domain"]["kind"] == "geojson":
-            bx, by = self.domain.projection.to_xy(np.array([base[0]]), np.array([base[1]]))
-            base = (float(bx[0]), float(by[0]))
-        base = base if base is not None else (0.5 * (x0 + x1), y0 + 0.1 * (y1 - y0))
-        return self.avoid.launch_states(tuple(base), int(ag["count"]))
+    @property
+    def air(self) -> np.ndarray:
+        """Indices of the agents in the air (ascending: the avoidance's order)."""
+        return np.flatnonzero(self.flight > 0)
+
+    def _flight_at(self, t: float):
+        for f in self.flights:
+            if f.takeoff - 1e-9 <= t < f.landing - 1e-9:
+                return f
+        return None
+
+    def _mission(self) -> None:
+        """Landings and take-offs at the start of the step at self.t (once per step)."""
+        if getattr(self, "_mission_step", None) == self.k:
+            return
+        self._mission_step = self.k
+        t, air = self.t, self.air
+        if len(air):
+            f = {fl.number: fl for fl in self.flights}
+            due = np.array([t >= f[self.flight[i]].landing - 1e-9 for i in air])
+            home = np.hypot(self.x[air] - self.base[0], self.y[air] - self.base[1]) <= self.land_radius
+            landed = (self.homing[air] & home) | due
+            self.late += int(np.sum(due & self.return_to_base & ~home))
+            if landed.any():
+                self.avoid.keep(~landed)
+                self.flight[air[landed]] = 0
+                self.homing[air[landed]] = False
+        fl = self._flight_at(t)
+        if fl is None:
+            return
+        wait = np.flatnonzero((self.launched < fl.number) & (self.flight == 0))
+        if len(wait) == 0:
+            return
+        if self.fixed_start:
+            st = np.asarray(self.s["agents"]["start"], dtype=float)
+            if len(self.air) == 0 and len(wait) == self.n_agents:
+                self.x, self.y, self.theta = st[:, 0].copy(), st[:, 1].copy(), np.radians(st[:, 2])
+                self.avoid.start(self.x, self.y, self.theta)
+                self.flight[:] = fl.number
+                self.launched[:] = fl.number
+            return
+        px, py, pth = self.avoid.free_places(self.base, 1)
+        if len(px) == 0:
+            return  # the launch places are taken: the next agent waits a step
+        i = int(wait[0])
+        self.x[i], self.y[i], self.theta[i], self.omega[i] = px[0], py[0], pth[0], 0.0
+        self.avoid.add(px[0], py[0], pth[0])
+        self.flight[i] = self.launched[i] = fl.number
 
     def _state(self) -> TimeState:
         tg = self.targets
         meta = {"agents": {"x": self.x.tolist(), "y": self.y.tolist(), "theta": self.theta.tolist(),
                            "omega": self.omega.tolist()},
                 "circles": {"centres": self.avoid.centres.tolist(), "sides": self.avoid.sides.tolist()},
+                "mission": {"flight": self.flight.tolist(), "launched": self.launched.tolist(),
+                            "homing": self.homing.tolist(), "late": self.late},
                 "budget": {"initial": self.budget.initial, "detected": self.budget.detected,
                            "outflow": self.budget.outflow, "remaining": self.budget.remaining},
                 "rng": self.rng.bit_generator.state, "method": self.s["control"]["method"]}
@@ -145,43 +214,71 @@ class Search:
         z = st.arrays
         self.targets = Targets(z["xy"].copy(), z["status"].copy(), z["t_detect"].copy(), z["agent"].copy(),
                                self.domain.water, outer)
+        ms = st.meta["mission"]
+        self.flight = np.array(ms["flight"], dtype=int)
+        self.launched = np.array(ms["launched"], dtype=int)
+        self.homing = np.array(ms["homing"], dtype=bool)
+        self.late = int(ms["late"])
+        self._mission_step = None
         c = st.meta["circles"]
-        self.avoid.restore(np.array(c["centres"], dtype=float), np.array(c["sides"], dtype=float))
+        self.avoid.restore(np.array(c["centres"], dtype=float).reshape(-1, 2), np.array(c["sides"], dtype=float))
 
     # -- one control step -----------------------------------------------------------------------
     def step(self) -> list[float]:
         """Advance the search by one control period; returns the seconds per component."""
         dt, t = self.dt, self.t
         c0 = _time.perf_counter()
-        u = self.potential.solve(self.m)
-        g = self.potential.gradient(u, np.column_stack([self.x, self.y]))
+        self._mission()
+        air = self.air
+        x, y, th = self.x[air], self.y[air], self.theta[air]
+        detected = 0.0
+        if len(air):
+            u = self.potential.solve(self.m)
+            g = self.potential.gradient(u, np.column_stack([x, y]))
+            if self.return_to_base:
+                self._turn_for_home(air)
+                h = self.homing[air]
+                g[h, 0], g[h, 1] = self.base[0] - x[h], self.base[1] - y[h]
         c1 = _time.perf_counter()
-        want = heading_rate(self.theta, g[:, 0], g[:, 1], self.omega_max, dt)
-        self.omega = self.avoid.choose(self.x, self.y, self.theta, want)
+        if len(air):
+            want = heading_rate(th, g[:, 0], g[:, 1], self.omega_max, dt)
+            self.omega[air] = self.avoid.choose(x, y, th, want)
         c2 = _time.perf_counter()
-        v = np.full(len(self.x), self.v)
-        idx, val = self.sensing.exposure(self.x, self.y, self.theta, self.omega, v, dt)
-        removed = apply_sink(self.m, idx, val)
-        detected = float(np.dot(removed, self.areas[idx]))
-        exposure = point_exposure(self.sensor, self.targets.xy, self.x, self.y, self.theta, self.omega, v, dt)
-        self.targets.detect(exposure, self.rng, t + dt)
+        if len(air):
+            w = self.omega[air]
+            v = np.full(len(air), self.v)
+            idx, val = self.sensing.exposure(x, y, th, w, v, dt)
+            removed = apply_sink(self.m, idx, val)
+            detected = float(np.dot(removed, self.areas[idx]))
+            exposure = np.zeros((self.n_agents, len(self.targets)))
+            exposure[air] = point_exposure(self.sensor, self.targets.xy, x, y, th, w, v, dt)
+            self.targets.detect(exposure, self.rng, t + dt)
         c3 = _time.perf_counter()
         outflow = 0.0
         if self.transport is not None:
             self.m, outflow = self.transport.step(self.m, t, dt)
         c4 = _time.perf_counter()
         self.targets.advect(self.sampler, t, dt, self.rng, self.sigma)
-        self.x, self.y, self.theta = advance(self.x, self.y, self.theta, self.omega, self.v, dt)
+        if len(air):
+            self.x[air], self.y[air], self.theta[air] = advance(x, y, th, self.omega[air], self.v, dt)
         c5 = _time.perf_counter()
         self.budget.add(detected=detected, outflow=outflow, remaining=float(np.dot(self.m, self.areas)))
         self.k += 1
         self.t = self.k * dt
         return [c1 - c0, c2 - c1, c3 - c2, c4 - c3, c5 - c4, c5 - c0]
 
+    def _turn_for_home(self, air: np.ndarray) -> None:
+        """return_to_base: the agents whose time left is what the way home needs turn for home."""
+        landing = {f.number: f.landing for f in self.flights}
+        left = np.array([landing[self.flight[i]] for i in air]) - self.t - self.dt
+        need = return_time(self.x[air], self.y[air], self.base, self.land_radius, self.v, self.r_min)
+        self.homing[air] |= left <= need
+
     def metrics_row(self) -> list:
         b, tg = self.budget, self.targets
         kappa = tg.n_detected / max(1, len(tg))
-        return [self.t, b.eta, kappa, b.success, b.outflow / b.initial, b.remaining / b.initial, tg.n_left, len(self.x)]
+        return [self.t, b.eta, kappa, b.success, b.outflow / b.initial, b.remaining / b.initial, tg.n_left,
+                int(np.count_nonzero(self.flight))]
 
     # -- the whole run --------------------------------------------------------------------------
     def run(self, restart: bool = False, on_step: Callable[[int, int, list], None] | None = None,
@@ -235,7 +332,7 @@ class Search:
         row = self.metrics_row()
         return RunSummary(time=self.t, steps=self.k, eta=row[1], kappa=row[2], detected=row[3], outflow=row[4],
                           resumed_from=resumed, seconds=_time.perf_counter() - t_start, max_step_seconds=worst,
-                          metrics=post / "metrics.csv")
+                          metrics=post / "metrics.csv", flights=len(self.flights), landed_late=self.late)
 
     def _agent_rows(self) -> list[list]:
-        return [[self.t, i, self.x[i], self.y[i], self.theta[i], self.omega[i]] for i in range(len(self.x))]
+        return [[self.t, i, self.x[i], self.y[i], self.theta[i], self.omega[i], self.flight[i]] for i in self.air]

@@ -52,5 +52,5 @@ mission:
   flights: 6
   endurance: 1500.0
   break: 300.0
-  base: null                        # set by the mission issue: a point on the coast
+  base: [14.3585, 44.640]            # on the west coast of Losinj, across the channel from Unije
   return_to_base: false
