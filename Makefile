@@ -9,7 +9,7 @@ OPENFOAM_BASHRC := /usr/share/openfoam/etc/bashrc
 DEMO   ?= cases/demo
 PYTEST_ARGS ?=
 
-.PHONY: all install demo test test-all bench openfoam docs clean
+.PHONY: all install demo test test-all bench sweep openfoam docs clean
 
 all: demo
 
@@ -44,6 +44,12 @@ test: $(STAMP) openfoam
 ## bench: speed benchmarks, side by side with the baselines; JSON in bench/results/
 bench: $(STAMP) openfoam
 	$(PY) bench/run.py
+
+## sweep: the lambda sweep of the cavity on Dask (12 lambdas x dynamic/static, T = 900 s), CSV + figure + checks in $(SWEEP_ROOT)
+SWEEP_ROOT ?= cases/sweep
+SWEEP_ARGS ?=
+sweep: $(STAMP)
+	$(PY) -m ergosearch.sweep --root $(SWEEP_ROOT) $(SWEEP_ARGS)
 
 ## docs: regenerate the key table of docs/case-format.md from the set-up schema
 docs: $(STAMP)
