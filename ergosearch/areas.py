@@ -2,8 +2,9 @@
 
 Each area is a mapping of the set-up (`targets.areas[i]`): a truncated normal ('gaussian':
 centre, sigma per axis, truncation radius) or a uniform density ('uniform': polygon, or disc of
-centre and radius). Coordinates here are metres in the case frame; lon/lat are converted by
-the caller. Every area is restricted to the water, and carries the share `weight` of the total.
+centre and radius; or a shapely geometry under "shape", from a GeoJSON file). Coordinates here
+are metres in the case frame; lon/lat are converted by the caller. Every area is restricted to
+the water, and carries the share `weight` of the total.
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ def _support(area: dict) -> shapely.Geometry:
         ell = affinity.scale(shapely.Point(0, 0).buffer(1.0, quad_segs=64), 3 * sx, 3 * sy)
         ell = affinity.translate(ell, cx, cy)
         return ell if r is None else ell.intersection(shapely.Point(cx, cy).buffer(r, quad_segs=64))
+    if area.get("shape") is not None:  # a GeoJSON area, projected (case.areas_in_metres)
+        return area["shape"]
     if area["polygon"] is not None:
         return shapely.Polygon(area["polygon"]).buffer(0)
     cx, cy = area["centre"]

@@ -32,12 +32,15 @@ from foamlib import FoamFile
 
 from . import settings as settings_mod
 from .areas import initial_density
+from .cfcurrents import currents_on_mesh, read_currents
 from .currents import Snapshots, cavity_flow, channel_flow
+from .epoch import iso, seconds_since, to_datetime64
 from .femmesh import FemMesh, read_msh, triangulate, write_msh
-from .flow import FluxReport, interpolate_to_faces, project
+from .flow import FluxReport, imbalance, interpolate_to_faces, project
 from .foamio import CaseFileError, read_dict, read_field, write_dict, write_field
 from .fvmesh import FvMesh, read_polymesh, structured_mesh, write_polymesh
 from .geometry import Domain, Projection, geojson_domain, rectangle_domain
+from .opendrift import Particles, first_time, in_water, kde_density, read_particles, silverman_bandwidth
 from .settings import SettingsError
 
 __all__ = ["TEMPLATES", "template_dir", "template_settings", "build_case", "Case", "time_name",
@@ -95,8 +98,15 @@ def domain_from_settings(s: dict, folder: Path, coastline: str | None = None) ->
 
 
 def areas_in_metres(s: dict, projection: Projection) -> list[dict]:
-    """The target areas with their centres and polygons in metres (converted from lon/lat if so set)."""
+    """The target areas with their centres and polygons in metres (converted from lon/lat if so set).
+    An area given as a GeoJSON geometry (lon/lat, whatever targets.coordinates says) gets its
+    projected geometry under "shape"."""
+    from .geojson import area_from_mapping
+
     areas = [dict(a) for a in s["targets"]["areas"]]
+    for i, a in enumerate(areas):
+        if a.get("geojson") is not None:
+            a["shape"] = projection.transform_geometry(area_from_mapping(a["geojson"], f"targets.areas.{i}.geojson"))
     if s["targets"]["coordinates"] == "lonlat":
         for a in areas:
             if a["centre"] is not None:
@@ -201,6 +211,7 @@ class BuildReport:
     D: float
     seconds: float
     timings: dict[str, float] = field(default_factory=dict)
+    notes: list[tuple[str, str]] = field(default_factory=list)  # (what, text) rows about imported data
 
 
 def build_case(template: str, dest: str | Path, overrides: list[str] = (), force: bool = False,
@@ -258,6 +269,13 @@ def _build(s: dict, tdir: Path, root: Path, dest: Path, say: Callable[[str], Non
         s["domain"]["coastline"] = src.name
     else:
         domain = domain_from_settings(s, root / "constant")
+    notes: list[tuple[str, str]] = []
+    flow_src = _copy_input(s, "flow", "file", tdir, root) if s["flow"]["kind"] == "netcdf" else None
+    track_src = _copy_input(s, "targets", "file", tdir, root) if s["targets"]["source"] == "opendrift" else None
+    grid = read_currents(flow_src) if flow_src is not None else None
+    epoch = _loss_epoch(s, track_src, grid)
+    if epoch is not None:
+        notes.append(("loss of the targets (t = 0)", iso(epoch)))
     t = lap("domain", t)
     say("finite-volume mesh")
     fvm = structured_mesh(domain, s["mesh"]["fvm_cell_size"])
@@ -278,6 +296,9 @@ def _build(s: dict, tdir: Path, root: Path, dest: Path, say: Callable[[str], Non
         f = s["flow"]
         snaps = channel_flow(fvm, f["speed"], f["max_speed"], f["heading_start"], f["heading_end"], f["speed_variation"],
                              f["duration"], f["snapshot_interval"])
+    elif kind == "netcdf":
+        snaps, crep = currents_on_mesh(grid, fvm, domain.projection, epoch, float(s["control"]["duration"]))
+        notes.append(("currents", str(crep)))
     else:
         snaps = Snapshots(np.array([0.0]), np.zeros((1, fvm.n_cells, 3)))
     bu = boundary_u(fvm)
@@ -289,8 +310,19 @@ def _build(s: dict, tdir: Path, root: Path, dest: Path, say: Callable[[str], Non
 
     say("initial probability m0")
     cell_xy = fvm.cell_centres[:, :2]
-    areas = areas_in_metres(s, domain.projection)
-    m0 = initial_density(areas, cell_xy, fvm.cell_areas, where=f"{s['name']} set-up (template and --set): targets.areas")
+    if track_src is not None:
+        when = target_epoch(s, epoch)
+        xy, p, n_land, n_out = particles_in_water(track_src, when, domain)
+        h = target_bandwidth(s, xy, fvm)
+        m0 = kde_density(xy, cell_xy, fvm.cell_areas, h, where=str(track_src))
+        notes.append(("targets", f"{len(xy)} of {p.n_total} particles of {track_src.name} at {iso(when)} "
+                                 f"(t = {seconds_since(when, epoch):g} s); dropped: {p.n_inactive} inactive, "
+                                 f"{n_land} on land, {n_out} outside the domain"))
+        notes.append(("m0", f"kernel density of the particles, bandwidth {h[0]:.4g} x {h[1]:.4g} m"))
+    else:
+        areas = areas_in_metres(s, domain.projection)
+        m0 = initial_density(areas, cell_xy, fvm.cell_areas,
+                             where=f"{s['name']} set-up (template and --set): targets.areas")
     write_field(root / "0/m", m0, boundary_m(fvm), DIM_M, location="0")
     d = diffusion(s)
     write_transport(root, d)
@@ -308,7 +340,67 @@ def _build(s: dict, tdir: Path, root: Path, dest: Path, say: Callable[[str], Non
                        water_area=float(a.sum()), domain_area=float(domain.water.area),
                        m0_integral=float(np.dot(m0, a)), flux=rep, mean_speed=float((speeds @ a).mean() / a.sum()),
                        max_speed=float(speeds.max()), n_snapshots=len(snaps.times), D=d,
-                       seconds=time.perf_counter() - t_start, timings=timings)
+                       seconds=time.perf_counter() - t_start, timings=timings, notes=notes)
+
+
+def _copy_input(s: dict, section: str, key: str, tdir: Path, root: Path) -> Path:
+    """Copy the data file of `section.key` into constant/ (under its own name, made unique) and record
+    the bare name in the set-up; the source path is absolute, relative to the current folder, or a
+    template file. Returns the source path."""
+    given = Path(s[section][key]).expanduser()
+    src = given if given.is_absolute() or given.is_file() else tdir / given
+    if not src.is_file():
+        raise CaseFileError(f"{src}: file is missing ({section}.{key})")
+    name = src.name
+    if (root / "constant" / name).exists():
+        name = f"{section}-{name}"
+    shutil.copyfile(src, root / "constant" / name)
+    s[section][key] = name
+    return src
+
+
+def _loss_epoch(s: dict, track: Path | None, grid) -> np.datetime64 | None:
+    """The loss of the targets: mission.loss_time, else the first time of the trajectory file, else of
+    the current file; written back into the set-up. None when nothing gives one."""
+    m = s["mission"]
+    if m["loss_time"] is not None:
+        return to_datetime64(m["loss_time"])
+    epoch = None
+    if track is not None:
+        epoch = first_time(track)
+    elif grid is not None and grid.times is not None:
+        epoch = grid.times[0]
+    if epoch is not None:
+        m["loss_time"] = iso(epoch)
+    return epoch
+
+
+def target_epoch(s: dict, epoch: np.datetime64 | None) -> np.datetime64:
+    """When the targets of an OpenDrift file are taken: targets.time, else the loss + mission.delay."""
+    if s["targets"]["time"] is not None:
+        return to_datetime64(s["targets"]["time"])
+    if epoch is None:
+        raise SettingsError("mission.loss_time: unknown; set it (or targets.time) for the trajectory file")
+    return np.datetime64(epoch, "ns") + np.timedelta64(int(round(float(s["mission"]["delay"]) * 1e9)), "ns")
+
+
+def particles_in_water(path: Path, when: np.datetime64, domain: Domain) -> tuple[np.ndarray, Particles, int, int]:
+    """The particles of a trajectory file at `when` in the water (K,2) m; the file's particles; numbers
+    dropped on land and outside the box. CaseFileError if none is left."""
+    p = read_particles(path, when)
+    xy, n_land, n_out = in_water(p, domain)
+    if len(xy) == 0:
+        raise CaseFileError(f"{path}: no particle in the water at {iso(when)}: of {p.n_total}, {p.n_inactive} inactive, "
+                            f"{n_land} on land, {n_out} outside the domain")
+    return xy, p, n_land, n_out
+
+
+def target_bandwidth(s: dict, xy: np.ndarray, mesh: FvMesh) -> tuple[float, float]:
+    """The KDE bandwidth (m, per axis): targets.bandwidth, or Silverman's rule, at least one cell."""
+    if s["targets"]["bandwidth"] is not None:
+        b = float(s["targets"]["bandwidth"])
+        return b, b
+    return silverman_bandwidth(xy, float(np.sqrt(np.mean(mesh.cell_areas))))
 
 
 def _digest(paths: list[Path]) -> str:
@@ -362,6 +454,50 @@ class Case:
             raise CaseFileError(f"{path}: DT must be >= 0 m^2/s, got {value}")
         return value
 
+    @property
+    def projects_flow(self) -> bool:
+        """flow.project of the set-up (True when the case has no set-up file)."""
+        return bool(self.settings["flow"]["project"]) if (self.path / SETUP_FILE).is_file() else True
+
+    @cached_property
+    def epoch(self) -> np.datetime64 | None:
+        """The loss of the targets (t = 0) as datetime64 UTC, from mission.loss_time; None if unknown."""
+        lt = self.settings["mission"]["loss_time"]
+        return to_datetime64(lt) if lt is not None else None
+
+    @cached_property
+    def particles(self) -> tuple[np.ndarray, float]:
+        """The OpenDrift particles in the water (K,2) m at the targets' time (targets.source opendrift)
+        and that time in s from the loss. m0 (0/m) is their density; the search's targets are drawn
+        from them (`target_positions`)."""
+        s = self.settings
+        if s["targets"]["source"] != "opendrift":
+            raise SettingsError(f"{self.path / SETUP_FILE}: targets.source is {s['targets']['source']}, not opendrift")
+        path = self.path / "constant" / s["targets"]["file"]
+        epoch = self.epoch if self.epoch is not None else first_time(path)
+        when = target_epoch(s, epoch)
+        xy, _, _, _ = particles_in_water(path, when, domain_from_settings(s, self.path / "constant"))
+        return xy, float(seconds_since(when, epoch))
+
+    @property
+    def targets_time(self) -> float:
+        """When m0 and the targets hold, s from the loss: 0 for target areas; for an OpenDrift file the
+        time its particles are taken at (targets.time, else mission.delay: the search start)."""
+        return self.particles[1] if self.settings["targets"]["source"] == "opendrift" else 0.0
+
+    def target_positions(self, n: int | None = None, rng: np.random.Generator | None = None) -> np.ndarray:
+        """Start positions (n,2) m of the simulated targets from the OpenDrift particles in the water at
+        `targets_time`: all of them when n is None; else n of them, drawn with `rng` (default seeded
+        by targets.seed) without replacement, or every particle and the rest with replacement when n
+        exceeds their number."""
+        xy = self.particles[0]
+        if n is None:
+            return xy.copy()
+        rng = rng if rng is not None else np.random.default_rng(int(self.settings["targets"]["seed"]))
+        if n <= len(xy):
+            return xy[rng.choice(len(xy), size=n, replace=False)]
+        return np.vstack([xy, xy[rng.choice(len(xy), size=n - len(xy), replace=True)]])
+
     def flow_sources(self) -> list[tuple[float, Path]]:
         """(time, U file) of the flow: the snapshots of constant/flow, or 0/U alone."""
         fdir = self.path / FLOW_DIR
@@ -389,7 +525,8 @@ class Case:
         The report is the worst snapshot's."""
         srcs = self.flow_sources()
         mesh_files = [self.path / "constant/polyMesh" / n for n in ("points", "faces", "owner", "neighbour", "boundary")]
-        key = _digest(mesh_files + [p for _, p in srcs])
+        projected = self.projects_flow
+        key = _digest(mesh_files + [p for _, p in srcs]) + ("" if projected else "-unprojected")
         cache = self.path / CACHE_DIR / "fluxes.npz"
         if cache.is_file():
             try:
@@ -401,7 +538,12 @@ class Case:
         vel = self.velocity()
         out, reps = [], []
         for u in vel.velocity:
-            f, rep = project(self.mesh, interpolate_to_faces(self.mesh, u))
+            if projected:
+                f, rep = project(self.mesh, interpolate_to_faces(self.mesh, u))
+            else:
+                f = interpolate_to_faces(self.mesh, u)
+                b = imbalance(self.mesh, f)
+                rep = FluxReport(b, b, float(np.abs(f).max(initial=0.0)))
             out.append(f)
             reps.append(rep)
         flux = np.stack(out)

@@ -152,6 +152,34 @@ class Projection:
         lon, lat = self._inv.transform(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
         return np.asarray(lon, dtype=float), np.asarray(lat, dtype=float)
 
+    def vectors_to_xy(self, lon, lat, east, north) -> tuple[np.ndarray, np.ndarray]:
+        """Vectors given by their eastward and northward components at lon/lat (deg), e.g. a current
+        in m/s over the ground, as x/y components in the case frame: the projection's Jacobian
+        applied to them, so they turn with the grid convergence and stretch with the scale factor
+        (a velocity in m/s of the case frame). Identity when crs is None. The Jacobian is a
+        central difference over +-1e-4 deg with the WGS84 ellipsoid's radii of curvature
+        (relative error ~1e-11)."""
+        east, north = np.asarray(east, dtype=float), np.asarray(north, dtype=float)
+        if self._fwd is None:
+            return east.copy(), north.copy()
+        lon, lat = np.broadcast_arrays(np.asarray(lon, dtype=float), np.asarray(lat, dtype=float))
+        d = 1e-4
+        a, f = 6378137.0, 1.0 / 298.257223563
+        e2 = f * (2.0 - f)
+        s2 = np.sin(np.radians(lat)) ** 2
+        n_rad = a / np.sqrt(1.0 - e2 * s2)                 # prime vertical radius of curvature, m
+        m_rad = a * (1.0 - e2) / (1.0 - e2 * s2) ** 1.5     # meridional radius of curvature, m
+        step = np.radians(2.0 * d)
+        xe1, ye1 = self.to_xy(lon + d, lat)
+        xe0, ye0 = self.to_xy(lon - d, lat)
+        xn1, yn1 = self.to_xy(lon, lat + d)
+        xn0, yn0 = self.to_xy(lon, lat - d)
+        ge = n_rad * np.cos(np.radians(lat)) * step         # ground metres of the east step
+        gn = m_rad * step                                   # ground metres of the north step
+        vx = (xe1 - xe0) / ge * east + (xn1 - xn0) / gn * north
+        vy = (ye1 - ye0) / ge * east + (yn1 - yn0) / gn * north
+        return vx, vy
+
     def transform_geometry(self, geom, inverse: bool = False):
         """Apply the projection (or its inverse) to every vertex of a shapely geometry."""
 

@@ -17,6 +17,8 @@ from typing import Any
 
 import yaml
 
+from .epoch import parse_iso
+
 __all__ = ["SettingsError", "Key", "Items", "SCHEMA", "load", "validate", "apply_overrides", "dump", "keys_table"]
 
 
@@ -27,7 +29,8 @@ class SettingsError(ValueError):
 @dataclass(frozen=True)
 class Key:
     """One set-up key. `kind`: 'float', 'int', 'str', 'bool', 'point' (two numbers),
-    'polygon' (list of points), 'any'."""
+    'polygon' (list of points), 'time' (ISO 8601 date-time, kept as UTC text), 'place' (a point,
+    or the path of a GeoJSON file holding a Point), 'any'."""
 
     kind: str
     default: Any
@@ -71,8 +74,14 @@ SCHEMA: dict[str, Any] = {
     },
     "flow": {
         "kind": Key("str", "cavity", "How init makes the flow: 'cavity' (lid-driven Stokes flow around the obstacles), "
-                    "'channel' (transient potential flow through the open sea), 'none' (still water).",
-                    choices=("cavity", "channel", "none")),
+                    "'channel' (transient potential flow through the open sea), 'netcdf' (the current of a CF-netCDF "
+                    "file, flow.file), 'none' (still water).",
+                    choices=("cavity", "channel", "netcdf", "none")),
+        "file": Key("str", None, "netcdf: CF-netCDF file of the surface current (eastward/northward_sea_water_velocity "
+                    "or Copernicus uo/vo on a lon/lat grid); init copies it into constant/ and writes its times as "
+                    "flow snapshots.", nullable=True),
+        "project": Key("bool", True, "Project the face fluxes of the flow to be discretely divergence-free (the "
+                       "cell imbalance before and after is reported); false uses the interpolated fluxes as they are."),
         "mean_speed": _num("cavity: area-mean speed the flow is scaled to.", 3e-4, "m/s", min=0),
         "speed": _num("channel: mean far-field speed of the current.", 0.15, "m/s", min=0),
         "max_speed": _num("channel: cap on the cell speeds (potential flow is singular at convex corners).", 0.4,
@@ -100,6 +109,15 @@ SCHEMA: dict[str, Any] = {
         "sigma": _num("Brownian drift error of each target per control step (standard deviation per axis).", 0.0, "m", min=0),
         "coordinates": Key("str", "xy", "Units of area centres and polygons: 'xy' (metres, case frame) or 'lonlat' "
                            "(WGS84 degrees, projected with domain.crs).", choices=("xy", "lonlat")),
+        "source": Key("str", "areas", "Where m0 and the targets come from: 'areas' (targets.areas) or 'opendrift' "
+                      "(the particles of an OpenDrift/Leeway trajectory file, targets.file, at targets.time).",
+                      choices=("areas", "opendrift")),
+        "file": Key("str", None, "opendrift: CF trajectory file (lon, lat by trajectory and time); init copies it "
+                    "into constant/.", nullable=True),
+        "time": Key("time", None, "opendrift: the time whose particles become the targets and m0 (ISO 8601, UTC); "
+                    "null: mission.loss_time + mission.delay (the search start).", nullable=True),
+        "bandwidth": _num("opendrift: kernel bandwidth of m0 (Gaussian, per axis); null: Silverman's rule per axis, "
+                          "at least one FVM cell.", None, "m", min=0, open_min=True, nullable=True),
         "areas": Items({
             "kind": Key("str", "uniform", "'gaussian' (normal around centre) or 'uniform' (polygon, or disc).",
                         choices=("gaussian", "uniform")),
@@ -109,6 +127,8 @@ SCHEMA: dict[str, Any] = {
             "sigma": Key("point", None, "gaussian: standard deviations along x and y.", "m", nullable=True),
             "radius": _num("gaussian: truncation radius (0 = 3 sigma); uniform disc: radius.", 0.0, "m", min=0),
             "polygon": Key("polygon", None, "uniform: corners of the area.", "m or deg", nullable=True),
+            "geojson": Key("any", None, "uniform: instead of polygon, the path of a GeoJSON file with a Polygon or "
+                           "MultiPolygon (lon/lat); init stores the geometry it read here.", "deg", nullable=True),
         }, [], "The areas where the targets were lost: m0 is their mixture density, the targets are drawn from it."),
     },
     "agents": {
@@ -144,8 +164,11 @@ SCHEMA: dict[str, Any] = {
         "flights": Key("int", 1, "Number of flights (one battery each).", min=1, max=1000),
         "endurance": _num("Flight time of one battery; 0 = the whole search is one flight.", 0.0, "s", min=0),
         "break": _num("Time between flights (return, battery change).", 0.0, "s", min=0),
-        "base": Key("point", None, "Take-off and landing point (domain coordinates: m, or lon/lat for geojson).",
+        "base": Key("place", None, "Take-off and landing point (domain coordinates: m, or lon/lat for geojson), "
+                    "or the path of a GeoJSON file with a Point (lon/lat), which init reads into the point.",
                     "m or deg", nullable=True),
+        "loss_time": Key("time", None, "When the targets were lost (t = 0), ISO 8601, UTC; null: the first time of "
+                         "targets.file or flow.file (init writes it here) or, without files, unknown.", nullable=True),
         "return_to_base": Key("bool", False, "Fly back so as to land within the endurance (searching on the way)."),
         "schedule": Key("any", None, "Instead of delay/flights/endurance/break: the flights as a list of "
                         "[take-off, landing] times from the loss of the targets.", "s"),
@@ -158,6 +181,7 @@ def _describe(key: Key) -> str:
         return "one of " + ", ".join(map(str, key.choices))
     base = {"float": "a number", "int": "an integer", "str": "a string", "bool": "true or false",
             "point": "a pair [x, y] of numbers", "polygon": "a list of at least 3 [x, y] points",
+            "time": "an ISO 8601 date-time", "place": "a pair [x, y] of numbers or a GeoJSON file",
             "any": "a value"}[key.kind]
     lims = []
     if key.min is not None:
@@ -193,9 +217,16 @@ def _check_value(key: Key, value: Any, where: str) -> Any:
         ok = isinstance(value, str)
     elif k == "bool":
         ok = isinstance(value, bool)
-    elif k == "point":
+    elif k == "point" or (k == "place" and not isinstance(value, str)):
         ok = isinstance(value, (list, tuple)) and len(value) == 2 and all(_is_number(v) for v in value)
         value = [float(v) for v in value] if ok else value
+    elif k == "place":
+        ok = bool(value.strip())
+    elif k == "time":
+        try:
+            value = parse_iso(value)
+        except ValueError:
+            ok = False
     elif k == "polygon":
         ok = (isinstance(value, (list, tuple)) and len(value) >= 3 and
               all(isinstance(p, (list, tuple)) and len(p) == 2 and all(_is_number(v) for v in p) for p in value))
@@ -238,7 +269,47 @@ def _validate(schema: dict, data: Any, prefix: str, source: str) -> dict:
     return out
 
 
-def _cross_check(s: dict, source: str) -> None:
+def _find_file(text: str, where: str, folder: Path | None) -> Path:
+    """A file named in the set-up: absolute (~ expanded), or relative to the current folder, or to `folder`."""
+    path = Path(text).expanduser()
+    if not path.is_absolute() and not path.is_file() and folder is not None and (folder / path).is_file():
+        path = folder / path
+    if not path.is_file():
+        raise SettingsError(f"{where}: {path}: file is missing")
+    return path
+
+
+def _resolve_base_file(text: str, where: str, folder: Path | None) -> list[float]:
+    """mission.base given as a GeoJSON Point file: its [lon, lat]."""
+    from .geojson import read_geojson_point
+
+    path = _find_file(text, where, folder)
+    try:
+        return list(read_geojson_point(path))
+    except ValueError as exc:
+        raise SettingsError(f"{where}: {exc}") from None
+
+
+def _resolve_area_file(a: dict, where: str, folder: Path | None) -> None:
+    """targets.areas[i].geojson: a file path is replaced by the geometry it holds (a GeoJSON mapping)."""
+    from .geojson import area_from_mapping, geometry_mapping, read_geojson_area
+
+    if a["kind"] != "uniform":
+        raise SettingsError(f"{where}.geojson: only a uniform area takes a GeoJSON polygon (kind is {a['kind']})")
+    if a["polygon"] is not None:
+        raise SettingsError(f"{where}: give polygon or geojson, not both")
+    g = a["geojson"]
+    path = _find_file(g, f"{where}.geojson", folder) if isinstance(g, str) else None
+    try:
+        if path is not None:
+            a["geojson"] = geometry_mapping(read_geojson_area(path))
+        else:
+            area_from_mapping(g, f"{where}.geojson")
+    except ValueError as exc:
+        raise SettingsError(str(exc) if path is None else f"{where}.geojson: {exc}") from None
+
+
+def _cross_check(s: dict, source: str, folder: Path | None = None) -> None:
     d = s["domain"]
     if d["kind"] == "geojson" and (not isinstance(d["bbox"], list) or len(d["bbox"]) != 4
                                    or not all(_is_number(v) for v in d["bbox"])
@@ -259,14 +330,24 @@ def _cross_check(s: dict, source: str) -> None:
         if not (isinstance(de, dict) and set(de) == {"e", "t"} and _is_number(de["e"]) and _is_number(de["t"])
                 and de["e"] >= 0 and de["t"] > 0):
             raise SettingsError(f"{source}: transport.drift_error: must be {{e: metres >= 0, t: seconds > 0}}, got {de!r}")
+    f = s["flow"]
+    if f["kind"] == "netcdf" and not f["file"]:
+        raise SettingsError(f"{source}: flow.file: flow.kind netcdf needs the path of a CF-netCDF current file")
+    tg = s["targets"]
+    if tg["source"] == "opendrift" and not tg["file"]:
+        raise SettingsError(f"{source}: targets.file: targets.source opendrift needs the path of an OpenDrift "
+                            "trajectory file")
     for i, a in enumerate(s["targets"]["areas"]):
         where = f"{source}: targets.areas.{i}"
+        if a["geojson"] is not None:
+            _resolve_area_file(a, where, folder)
         if a["kind"] == "gaussian" and (a["centre"] is None or a["sigma"] is None):
             raise SettingsError(f"{where}: a gaussian area needs centre and sigma")
         if a["kind"] == "gaussian" and min(a["sigma"]) <= 0:
             raise SettingsError(f"{where}.sigma: must be > 0, got {a['sigma']!r}")
-        if a["kind"] == "uniform" and a["polygon"] is None and (a["centre"] is None or a["radius"] <= 0):
-            raise SettingsError(f"{where}: a uniform area needs a polygon, or a centre and radius > 0")
+        if a["kind"] == "uniform" and a["polygon"] is None and a["geojson"] is None \
+                and (a["centre"] is None or a["radius"] <= 0):
+            raise SettingsError(f"{where}: a uniform area needs a polygon, a geojson file, or a centre and radius > 0")
     ag = s["agents"]
     if ag["start"] is not None:
         st = ag["start"]
@@ -278,6 +359,8 @@ def _cross_check(s: dict, source: str) -> None:
     if c["duration"] < c["dt"]:
         raise SettingsError(f"{source}: control.duration: must be >= control.dt ({c['dt']:g} s), got {c['duration']:g}")
     m = s["mission"]
+    if isinstance(m["base"], str):
+        m["base"] = _resolve_base_file(m["base"], f"{source}: mission.base", folder)
     if m["flights"] > 1 and m["endurance"] <= 0:
         raise SettingsError(f"{source}: mission.endurance: must be > 0 s when mission.flights > 1")
     if m["schedule"] is not None:
@@ -299,10 +382,14 @@ def _cross_check(s: dict, source: str) -> None:
         m["schedule"] = [[float(a), float(b)] for a, b in sch]
 
 
-def validate(data: Any, source: str = "search set-up") -> dict:
-    """Validate a set-up mapping, fill defaults; raise SettingsError naming source and key."""
+def validate(data: Any, source: str = "search set-up", folder: str | Path | None = None) -> dict:
+    """Validate a set-up mapping, fill defaults; raise SettingsError naming source and key.
+
+    The file forms are read here: a `mission.base` that is a GeoJSON file becomes its [lon, lat]
+    point, a `targets.areas[i].geojson` file becomes the geometry mapping it holds. Their paths
+    are absolute, or relative to the current folder, or else to `folder`."""
     out = _validate(SCHEMA, data, "", source)
-    _cross_check(out, source)
+    _cross_check(out, source, Path(folder) if folder is not None else None)
     return out
 
 
@@ -317,7 +404,7 @@ def load(path: str | Path) -> dict:
         mark = getattr(exc, "problem_mark", None)
         line = f" at line {mark.line + 1}" if mark else ""
         raise SettingsError(f"{path}: not valid YAML{line} ({getattr(exc, 'problem', exc)})") from None
-    return validate(data, str(path))
+    return validate(data, str(path), path.parent)
 
 
 def apply_overrides(data: dict, overrides: list[str], source: str = "--set") -> dict:
