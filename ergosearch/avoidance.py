@@ -376,7 +376,7 @@ class Avoidance:
         """Up to k launch states (x, y m, theta rad) near base_xy, nearest first, whose left circle
         is admissible and 2R + delta clear of every committed circle (for take-offs)."""
         n_up = 0 if self._centres is None else len(self._centres)
-        x, y, th = self.launch_states(base_xy, n_up + k)
+        x, y, th = self.launch_states(base_xy, 2 * (n_up + k) + 6)  # a few more: flown circles may block some
         if n_up:
             centre = np.column_stack([x, y]) + self.r_min * _normal(th) - self._origin
             sep = np.hypot(centre[:, None, 0] - self._centres[None, :, 0], centre[:, None, 1] - self._centres[None, :, 1])

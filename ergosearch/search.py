@@ -21,7 +21,7 @@ import numpy as np
 import yaml
 
 from . import settings as settings_mod
-from .agents import advance, heading_rate
+from .agents import advance, heading_rate, wrap
 from .avoidance import Avoidance
 from .case import Case, areas_in_metres, domain_from_settings, time_name
 from .mission import flights, resolve_base, return_time
@@ -137,7 +137,7 @@ class Search:
         self.homing = np.zeros(n, dtype=bool)
         self.late = 0
         self.avoid.start(np.zeros(0), np.zeros(0), np.zeros(0))
-        self._mission()  # take-offs at t = 0 show in the first rows
+        self._mission()
 
     @property
     def air(self) -> np.ndarray:
@@ -151,7 +151,7 @@ class Search:
         return None
 
     def _mission(self) -> None:
-        """Landings and take-offs at the start of the step at self.t (once per step)."""
+        """Landings and take-offs at self.t (once per time)."""
         if getattr(self, "_mission_step", None) == self.k:
             return
         self._mission_step = self.k
@@ -228,7 +228,6 @@ class Search:
         """Advance the search by one control period; returns the seconds per component."""
         dt, t = self.dt, self.t
         c0 = _time.perf_counter()
-        self._mission()
         air = self.air
         x, y, th = self.x[air], self.y[air], self.theta[air]
         detected = 0.0
@@ -242,6 +241,13 @@ class Search:
         c1 = _time.perf_counter()
         if len(air):
             want = heading_rate(th, g[:, 0], g[:, 1], self.omega_max, dt)
+            if self.return_to_base:
+                # homing: keep turning the way the agent already turns until it faces home (no dithering
+                # between left and right when the avoidance bends the shorter turn away)
+                err = np.abs(wrap(np.arctan2(g[:, 1], g[:, 0]) - th))
+                prev = self.omega[air]
+                keep = self.homing[air] & (err > 0.5 * np.pi) & (prev != 0)
+                want[keep] = np.sign(prev[keep]) * self.omega_max
             self.omega[air] = self.avoid.choose(x, y, th, want)
         c2 = _time.perf_counter()
         if len(air):
@@ -265,6 +271,8 @@ class Search:
         self.budget.add(detected=detected, outflow=outflow, remaining=float(np.dot(self.m, self.areas)))
         self.k += 1
         self.t = self.k * dt
+        if self.k < self.n_steps:
+            self._mission()  # landings and take-offs at the new time: its rows show them (none at the end)
         return [c1 - c0, c2 - c1, c3 - c2, c4 - c3, c5 - c4, c5 - c0]
 
     def _turn_for_home(self, air: np.ndarray) -> None:

@@ -1,0 +1,116 @@
+"""The mission timeline on small Unije cases: flights, take-offs, landings, breaks, base checks."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from ergosearch.case import Case, build_case, domain_from_settings
+from ergosearch.cli import app
+from ergosearch.mission import Flight, flights, resolve_base
+from ergosearch.search import Search, effective_settings
+
+# a small Unije: 150 m cells, a 2-minute delay, 3 flights of 4 min with 1-minute breaks
+SMALL = ["mesh.fvm_cell_size=150", "mesh.fem_size=300", "targets.count=300", "control.write_interval=60",
+         "mission.delay=120", "mission.flights=3", "mission.endurance=240", "mission.break=60",
+         "control.duration=1080", "flow.duration=1800"]
+
+
+def _csv(path: Path) -> np.ndarray:
+    return np.genfromtxt(path, delimiter=",", names=True)
+
+
+@pytest.fixture(scope="module")
+def case(tmp_path_factory) -> Path:
+    return build_case("unije", tmp_path_factory.mktemp("mission") / "u", SMALL).path
+
+
+def test_flights_from_the_set_up():
+    m = {"delay": 10800.0, "flights": 6, "endurance": 1500.0, "break": 300.0, "schedule": None}
+    f = flights(m, 21300.0)
+    assert [x.takeoff for x in f] == [10800 + i * 1800 for i in range(6)]
+    assert all(x.landing - x.takeoff == 1500 for x in f) and f[-1].landing == 21300
+    assert flights(m, 12000.0) == [Flight(1, 10800.0, 12000.0)]  # cut at the end of the search
+    assert flights({**m, "endurance": 0.0}, 900.0) == []  # the search ends before the delay is over
+    assert flights({"delay": 0.0, "flights": 1, "endurance": 0.0, "break": 0.0, "schedule": None}, 900.0) == \
+        [Flight(1, 0.0, 900.0)]
+    sch = {**m, "schedule": [[100.0, 400.0], [500.0, 700.0]]}
+    assert flights(sch, 600.0) == [Flight(1, 100.0, 400.0), Flight(2, 500.0, 600.0)]
+
+
+def test_the_timeline_is_flown(case):
+    c = Case(case)
+    s = c.settings
+    summary = Search(c, s).run(restart=True)
+    m = _csv(case / "postProcessing/metrics.csv")
+    a = _csv(case / "postProcessing/agents.csv")
+    t, flying = m["time"], m["flying"]
+    # nobody flies during the delay and the breaks; nothing is detected then
+    ground = (t < 120) | ((t >= 360) & (t < 420)) | ((t >= 660) & (t < 720))
+    assert np.all(flying[ground] == 0)
+    assert np.all(flying[(t >= 132) & (t < 360)] == 5)
+    for lo, hi in ((0, 120), (360, 420), (660, 720)):
+        sel = (t >= lo) & (t <= hi)
+        assert np.ptp(m["detected"][sel]) == 0 and np.ptp(m["kappa"][sel]) == 0
+    assert m["detected"][-1] > 0 and summary.flights == 3  # the areas are 3 km off: little is found in 12 min
+    np.testing.assert_allclose(m["detected"] + m["outflow"] + m["remaining"], 1.0, atol=1e-12)
+    # one take-off per step, in agent order, at each flight's start
+    for f, t0 in ((1, 120.0), (2, 420.0), (3, 720.0)):
+        first = [a["time"][(a["flight"] == f) & (a["agent"] == i)].min() for i in range(5)]
+        np.testing.assert_allclose(first, t0 + 3.0 * np.arange(5))
+        last = a["time"][a["flight"] == f].max()
+        assert t0 + 240 - 3 - 1e-9 <= last < t0 + 240
+    # clearance from the first step: every pair of agents in the air at least delta apart
+    delta = s["agents"]["clearance"]
+    for tt in np.unique(a["time"]):
+        sel = a["time"] == tt
+        z = np.column_stack([a["x"][sel], a["y"][sel]])
+        if len(z) > 1:
+            d = np.hypot(*(z[:, None] - z[None]).transpose(2, 0, 1))
+            assert d[np.triu_indices(len(z), 1)].min() >= delta
+    # the agents stay in the water
+    dom = domain_from_settings(s, case / "constant")
+    import shapely
+    assert shapely.contains_xy(dom.water, a["x"], a["y"]).all()
+
+
+def test_return_to_base_lands_everyone_within_the_endurance(case):
+    c = Case(case)
+    s = effective_settings(c, None, ["mission.return_to_base=true", "mission.flights=2", "control.duration=720"])
+    search = Search(c, s)
+    summary = search.run(restart=True)
+    a = _csv(case / "postProcessing/agents.csv")
+    assert summary.landed_late == 0
+    for f, (t0, t1) in ((1, (120, 360)), (2, (420, 660))):
+        rows = a[a["flight"] == f]
+        for i in range(5):
+            r = rows[rows["agent"] == i]
+            last = r[np.argmax(r["time"])]
+            assert last["time"] < t1 - 1e-9  # landed before the flight's end
+            assert np.hypot(last["x"] - search.base[0], last["y"] - search.base[1]) <= search.land_radius + 30.0
+
+
+def test_a_resume_across_a_break_gives_the_same_run(case):
+    c = Case(case)
+    s = c.settings
+    Search(c, s).run(restart=True)
+    ref = (case / "postProcessing/metrics.csv").read_text()
+    Search(c, s).run(restart=True, stop_after=130)  # stops in the first flight
+    Search(c, s).run()  # resumes from t = 360 (a write time): the break
+    assert (case / "postProcessing/metrics.csv").read_text() == ref
+
+
+def test_base_on_land_or_outside_is_refused(case):
+    s = Case(case).settings
+    dom = domain_from_settings(s, case / "constant")
+    with pytest.raises(ValueError, match="outside the domain"):
+        resolve_base([14.20, 44.64], dom, True, 250.0)
+    with pytest.raises(ValueError, match="on land"):
+        resolve_base([14.375, 44.64], dom, True, 250.0)  # inland on Losinj
+    assert resolve_base([14.3585, 44.640], dom, True, 250.0) is not None
+    runner = CliRunner()
+    r = runner.invoke(app, ["run", str(case), "--set", "mission.base=[14.375, 44.64]"])
+    assert r.exit_code == 2 and "mission.base" in r.output and "on land" in r.output and "Traceback" not in r.output
+    r = runner.invoke(app, ["run", str(case), "--set", "mission.schedule=[[300, 200]]"])
+    assert r.exit_code == 2 and "mission.schedule.0" in r.output and "before it takes off" in r.output
