@@ -68,6 +68,8 @@ def init(
     if report.flux is not None:
         table.add_row("flux imbalance", str(report.flux))
     table.add_row("D (DT)", f"{report.D:g} m^2/s")
+    for what, text in report.notes:
+        table.add_row(what, text)
     table.add_row("time", f"{report.seconds:.1f} s")
     console.print(table)
 
@@ -122,6 +124,9 @@ def run(
     table.add_row("eta (1 - integral of m)", f"{summary.eta:.4f}")
     table.add_row("kappa (targets detected)", f"{summary.kappa:.4f}")
     table.add_row("probability detected / out", f"{summary.detected:.4f} / {summary.outflow:.4f}")
+    if summary.flights:
+        table.add_row("flights", f"{summary.flights}" + (f" ({summary.landed_late} landings late)"
+                                                         if summary.landed_late else ""))
     table.add_row("wall time", f"{summary.seconds:.1f} s (slowest step {1000 * summary.max_step_seconds:.1f} ms)")
     table.add_row("metrics", str(summary.metrics))
     console.print(table)
@@ -190,6 +195,27 @@ def report(
     console.print(table)
     for f in rep.files:
         console.print(f"wrote {f}", highlight=False)
+
+
+@app.command()
+def export(
+    case: Path = typer.Argument(..., help="A case folder with a run (a geojson domain: it has a position on Earth)."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Folder for the files (default: CASE/postProcessing)."),
+    spacing: Optional[float] = typer.Option(None, "--spacing", help="Grid spacing of m.nc, m (default: the cell size)."),
+) -> None:
+    """Real data out: the agents' tracks per flight as GeoJSON (lon/lat) and m as CF-netCDF on a lon/lat grid.
+    A finished run writes both itself; this writes them for any run, also an unfinished one."""
+    from .exports import write_m_netcdf, write_trajectories_geojson
+
+    try:
+        if out is not None:
+            out.mkdir(parents=True, exist_ok=True)
+        tracks = write_trajectories_geojson(case, None if out is None else out / "trajectories.geojson")
+        grid = write_m_netcdf(case, None if out is None else out / "m.nc", spacing=spacing)
+    except (SettingsError, CaseFileError, ValueError, OSError) as exc:
+        _fail(str(exc))
+        return
+    console.print(f"wrote {tracks}\nwrote {grid}")
 
 
 def main() -> None:  # pragma: no cover

@@ -24,6 +24,7 @@ from . import settings as settings_mod
 from .agents import advance, heading_rate, wrap
 from .avoidance import Avoidance
 from .case import Case, areas_in_metres, domain_from_settings, time_name
+from .exports import write_m_netcdf, write_trajectories_geojson
 from .mission import flights, resolve_base, return_time
 from .output import (AGENTS, METRICS, TIMING, CsvLog, TimeState, clear_after, latest_time, read_time, write_targets,
                      write_time)
@@ -120,15 +121,22 @@ class Search:
 
     # -- state ----------------------------------------------------------------------------------
     def reset(self) -> None:
-        """The state at t = 0: m0, the targets drawn, nobody flying yet."""
+        """The state at the start: m0, the targets drawn, the agents of a flight starting then launched."""
         s = self.s
-        self.t, self.k = 0.0, 0
+        # m0 and the targets hold at the loss (t = 0), or, for OpenDrift particles, at the time they
+        # are taken from the file (their drift before it is the file's): the run starts there
+        self.k = int(round(self.case.targets_time / self.dt))
+        self.t = self.k * self.dt
         self.m = self.case.m0.copy()
         self.budget = MassBudget(initial=float(np.dot(self.m, self.areas)))
         self.rng = np.random.default_rng(int(s["targets"]["seed"]))
-        areas = areas_in_metres(s, self.domain.projection)
         outer = None if self.domain.outer_is_wall else self.domain.outer
-        self.targets = Targets.draw(areas, self.n_targets, self.domain.water, self.rng, outer=outer)
+        if s["targets"]["source"] == "opendrift":
+            xy = self.case.target_positions(self.n_targets, self.rng)
+            self.targets = Targets.at(xy, self.domain.water, outer=outer)
+        else:
+            areas = areas_in_metres(s, self.domain.projection)
+            self.targets = Targets.draw(areas, self.n_targets, self.domain.water, self.rng, outer=outer)
         n = self.n_agents
         self.x, self.y, self.theta = np.full(n, self.base[0]), np.full(n, self.base[1]), np.zeros(n)
         self.omega = np.zeros(n)
@@ -337,6 +345,9 @@ class Search:
             timing.close()
         tg = self.targets
         write_targets(post / "targets.csv", tg.xy, tg.status, tg.t_detect, tg.agent)
+        if self.k >= self.n_steps and self.s["domain"]["kind"] == "geojson":
+            write_trajectories_geojson(path)  # real data out: GIS and SAR tools open these
+            write_m_netcdf(path)
         row = self.metrics_row()
         return RunSummary(time=self.t, steps=self.k, eta=row[1], kappa=row[2], detected=row[3], outflow=row[4],
                           resumed_from=resumed, seconds=_time.perf_counter() - t_start, max_step_seconds=worst,

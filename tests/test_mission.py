@@ -114,3 +114,41 @@ def test_base_on_land_or_outside_is_refused(case):
     assert r.exit_code == 2 and "mission.base" in r.output and "on land" in r.output and "Traceback" not in r.output
     r = runner.invoke(app, ["run", str(case), "--set", "mission.schedule=[[300, 200]]"])
     assert r.exit_code == 2 and "mission.schedule.0" in r.output and "before it takes off" in r.output
+
+
+def test_a_mission_from_opendrift_particles_starts_at_the_search_start_and_exports(tmp_path):
+    import json
+    import sys
+
+    import xarray as xr
+    sys.path.insert(0, str(Path(__file__).parent))
+    from datafiles import opendrift_trajectories
+
+    rng = np.random.default_rng(5)
+    lon, lat = rng.normal(14.318, 0.004, 300), rng.normal(44.655, 0.003, 300)
+    track = opendrift_trajectories(tmp_path / "leeway.nc", lon, lat)
+    args = ["mesh.fvm_cell_size=200", "mesh.fem_size=400", "targets.source=opendrift", f"targets.file={track}",
+            "targets.count=100", "mission.delay=3600", "mission.flights=1", "mission.endurance=120",
+            "control.duration=3720", "control.write_interval=60"]
+    path = build_case("unije", tmp_path / "od", args).path
+    c = Case(path)
+    assert c.targets_time == 3600.0
+    search = Search(c, c.settings)
+    search.reset()
+    assert search.t == 3600.0 and search.k == 1200
+    with xr.open_dataset(track) as ds:  # the targets start on the file's particles at 1 h
+        k = int(np.argmin(np.abs((ds.time.values - ds.time.values[0]) / np.timedelta64(1, "s") - 3600)))
+        plon, plat = ds.lon.values[:, k], ds.lat.values[:, k]
+    px, py = search.domain.projection.to_xy(plon, plat)
+    d = np.hypot(search.targets.xy[:, None, 0] - px[None], search.targets.xy[:, None, 1] - py[None]).min(axis=1)
+    assert d.max() < 1e-6
+    summary = search.run(restart=True)
+    m = _csv(path / "postProcessing/metrics.csv")
+    assert m["time"][0] == 3600.0 and m["time"][-1] == 3720.0 and summary.steps == 1240
+    tracks = json.loads((path / "postProcessing/trajectories.geojson").read_text())
+    assert {f["properties"]["agent"] for f in tracks["features"]} == set(range(5))
+    with xr.open_dataset(path / "postProcessing/m.nc") as ds:
+        assert "m" in ds and ds.sizes["time"] >= 2
+    r = CliRunner().invoke(app, ["export", str(path), "--out", str(tmp_path / "out")])
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "out/trajectories.geojson").is_file() and (tmp_path / "out/m.nc").is_file()
