@@ -120,11 +120,13 @@ def areas_in_metres(s: dict, projection: Projection) -> list[dict]:
 
 
 def diffusion(s: dict) -> float:
-    """D (m^2/s) from the set-up: D, or e^2 / (2 t) from a drift error e after a time t."""
+    """D (m^2/s) from the set-up: D if given, else e^2 / (2 t) from a drift error e after a time t, else 0."""
+    if s["transport"]["D"] is not None:
+        return float(s["transport"]["D"])
     de = s["transport"]["drift_error"]
     if de is not None:
         return float(de["e"]) ** 2 / (2.0 * float(de["t"]))
-    return float(s["transport"]["D"] or 0.0)
+    return 0.0
 
 
 def boundary_m(mesh: FvMesh) -> dict[str, dict]:

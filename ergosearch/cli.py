@@ -97,9 +97,10 @@ def run(
         s = effective_settings(c, method, set_ or [])
         _ = c.mesh, c.m0, c.D
         flux, rep = c.fluxes()
-        console.print(f"case {case}: {c.mesh.n_cells:,} cells, {len(flux)} flow snapshot(s), D = {c.D:g} m^2/s, "
-                      f"method {s['control']['method']}; fluxes: {rep}")
         search = Search(c, s)
+        console.print(f"case {case}: {c.mesh.n_cells:,} cells, {len(flux)} flow snapshot(s), D = {search.D:g} m^2/s"
+                      f"{'' if search.D == c.D else f' (set for this run; the case has {c.D:g})'}, "
+                      f"method {s['control']['method']}; fluxes: {rep}")
     except (SettingsError, CaseFileError, ValueError) as exc:
         _fail(str(exc))
         return

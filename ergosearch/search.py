@@ -23,7 +23,7 @@ import yaml
 from . import settings as settings_mod
 from .agents import advance, heading_rate, wrap
 from .avoidance import Avoidance
-from .case import Case, areas_in_metres, domain_from_settings, time_name
+from .case import Case, areas_in_metres, diffusion, domain_from_settings, time_name
 from .exports import write_m_netcdf, write_trajectories_geojson
 from .mission import flights, resolve_base, return_time
 from .output import (AGENTS, METRICS, TIMING, CsvLog, TimeState, clear_after, latest_time, read_time, write_targets,
@@ -86,7 +86,9 @@ class Search:
         flux, _ = case.fluxes()
         times = case.velocity().times
         scale = float(s["flow"]["scale"])
-        self.transport = Transport(mesh, flux * scale, times, case.D, s["transport"]["substeps"]) if self.dynamic else None
+        # DT of the case (constant/transportProperties), unless this run's --set changes the set-up's D
+        self.D = diffusion(s) if diffusion(s) != diffusion(case.settings) else case.D
+        self.transport = Transport(mesh, flux * scale, times, self.D, s["transport"]["substeps"]) if self.dynamic else None
         self.potential = Potential(case.fem, float(ctl["alpha"]), cell_xy, self.areas, ctl["projection"])
         self.sensor = dict(ag["sensor"])
         self.sensing = Sensing(cell_xy, self.sensor)

@@ -97,9 +97,10 @@ SCHEMA: dict[str, Any] = {
     },
     "transport": {
         "D": _num("Diffusion of m (drift uncertainty). init writes it to constant/transportProperties as DT, which "
-                  "a run reads.", 0.0, "m^2/s", min=0, nullable=True),
-        "drift_error": Key("any", None, "Instead of D: {e: drift error per axis (m), t: after this time (s)}; "
-                           "init writes DT = e^2 / (2 t).", nullable=True),
+                  "a run reads; `run --set transport.D=...` overrides it for that run (0: no compensation). "
+                  "null: from drift_error.", None, "m^2/s", min=0, nullable=True),
+        "drift_error": Key("any", None, "Used when D is null: {e: drift error per axis (m), t: after this time (s)}; "
+                           "DT = e^2 / (2 t). Neither: D = 0.", nullable=True),
         "substeps": Key("int", 10, "Transport substeps per control period (more are taken where stability needs them).",
                         min=1, max=10000),
     },

@@ -152,3 +152,39 @@ def test_a_mission_from_opendrift_particles_starts_at_the_search_start_and_expor
     r = CliRunner().invoke(app, ["export", str(path), "--out", str(tmp_path / "out")])
     assert r.exit_code == 0, r.output
     assert (tmp_path / "out/trajectories.geojson").is_file() and (tmp_path / "out/m.nc").is_file()
+
+
+def test_run_set_transport_D_overrides_the_case_for_that_run(case):
+    c = Case(case)
+    assert c.D == pytest.approx(330.0 ** 2 / (2 * 10800.0))
+    assert Search(c, c.settings).D == c.D
+    assert Search(c, effective_settings(c, None, ["transport.D=0"])).D == 0.0
+
+
+@pytest.mark.slow
+def test_unije_mission_acceptance_compensation_against_none(unije_case, tmp_path):
+    """Issue 5's acceptance, by the CLI on the template at the paper's size: the whole mission (3 h of
+    drift, 6 flights of 25 min, 5 breaks) with D = e^2/(2t) = 5.04 m^2/s against D = 0, the same
+    targets (with their Brownian error) both times."""
+    import shutil
+    import subprocess
+    import sys
+
+    without = tmp_path / "unije-D0"
+    shutil.copytree(unije_case, without)
+    results = {}
+    for name, path, extra in (("with", unije_case, []), ("without", without, ["--set", "transport.D=0"])):
+        out = subprocess.run([sys.executable, "-m", "ergosearch.cli", "run", str(path), "--restart", *extra],
+                             capture_output=True, text=True)
+        assert out.returncode == 0, out.stderr
+        m = _csv(path / "postProcessing/metrics.csv")
+        results[name] = (m["eta"][-1], m["kappa"][-1], m["time"][-1], m["flying"])
+    eta_w, kappa_w, t_w, fly = results["with"]
+    eta_0, kappa_0, t_0, _ = results["without"]
+    print(f"with D: eta {eta_w:.4f} kappa {kappa_w:.4f}; D = 0: eta {eta_0:.4f} kappa {kappa_0:.4f}")
+    assert t_w == t_0 == 21300.0 and fly.max() == 5 and (fly == 0).sum() == 3600 + 5 * 100
+    assert kappa_w > kappa_0
+    assert abs(eta_w - kappa_w) <= 0.03
+    assert eta_0 - kappa_0 >= 0.04
+    assert (unije_case / "postProcessing/trajectories.geojson").is_file()
+    assert (unije_case / "postProcessing/m.nc").is_file()

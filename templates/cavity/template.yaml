@@ -16,7 +16,7 @@ flow:
   mean_speed: 3.0e-4       # lambda = v / mean|w| = 0.015 / 3e-4 = 50
   scale: 1.0
 transport:
-  D: 0.0
+  D: null                           # no drift uncertainty in scenario 1 (null: from drift_error, else 0)
   substeps: 10
 targets:
   count: 1000
