@@ -26,7 +26,7 @@ import numpy as np
 from ergosearch.case import Case
 from ergosearch.transport import Transport
 c = Case(sys.argv[1])
-flux, times = c.fluxes()[0], c.velocity().times
+flux, times = c.fluxes()[0], c.flow_times()
 tr = Transport(c.mesh, flux, times, c.D)
 m = c.m0
 for k in range(20):
@@ -44,7 +44,7 @@ def _case(work: Path, name: str, overrides: list[str]) -> Path:
 
 def _kernel_times(case: Path, runs: int, snapshots: slice = slice(None)) -> tuple[list[float], Transport]:
     c = Case(case)
-    flux, times = c.fluxes()[0][snapshots], c.velocity().times[snapshots]
+    flux, times = c.fluxes()[0][snapshots], c.flow_times()[snapshots]
     dt = c.settings["control"]["dt"]
     tr = Transport(c.mesh, flux, times, c.D, substeps=c.settings["transport"]["substeps"])
     m = c.m0

@@ -515,6 +515,10 @@ class Case:
                 return sorted(items)
         return [(0.0, self.path / "0/U")]
 
+    def flow_times(self) -> np.ndarray:
+        """Times (S,) s of the flow snapshots (without reading their fields)."""
+        return np.array([t for t, _ in self.flow_sources()], dtype=float)
+
     def velocity(self) -> Snapshots:
         """Cell velocities of every flow source, m/s."""
         srcs = self.flow_sources()

@@ -11,7 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-import gmsh
 import meshio
 import numpy as np
 import shapely
@@ -38,6 +37,13 @@ class FemMesh:
     def area(self) -> float:
         """Total triangle area (m^2)."""
         return float(triangle_areas(self.points, self.triangles).sum())
+
+
+def _gmsh():
+    """gmsh, imported when a mesh is made (a run does not need it: 15 MB less)."""
+    import gmsh
+
+    return gmsh
 
 
 def triangle_areas(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
@@ -191,6 +197,7 @@ def _build_geometry(rings, size: float, order: tuple[str, ...]) -> dict[str, lis
 
     Physical groups are created in the order of `order` (names not listed go last).
     """
+    gmsh = _gmsh()
     geo = gmsh.model.geo
     point_tags: dict[tuple[float, float], int] = {}
     lines: dict[str, list[int]] = {}
@@ -220,6 +227,7 @@ def _build_geometry(rings, size: float, order: tuple[str, ...]) -> dict[str, lis
 
 def _set_options(size: float) -> None:
     """Uniform-size, single-threaded, deterministic 2-D meshing options."""
+    gmsh = _gmsh()
     opt = gmsh.option.setNumber
     opt("General.Terminal", 0)
     opt("General.Verbosity", 1)
@@ -235,6 +243,7 @@ def _set_options(size: float) -> None:
 
 def _extract(lines: dict[str, list[int]]) -> FemMesh:
     """Read nodes, triangles and named line elements out of the meshed gmsh model."""
+    gmsh = _gmsh()
     tags, coords, _ = gmsh.model.mesh.getNodes()
     coords = np.asarray(coords, dtype=float).reshape(-1, 3)[:, :2]
     order = np.argsort(tags)
@@ -280,6 +289,7 @@ def triangulate(domain: Domain, size: float, simplify: float | None = None) -> F
     one per patch name (curves) and "water" (surface). If gmsh is already
     initialised by the caller, a temporary model is used and left removed.
     """
+    gmsh = _gmsh()
     if not (np.isfinite(size) and size > 0):
         raise ValueError(f"triangulate: size must be a positive length in metres, got {size}")
     tol = 0.25 * size if simplify is None else float(simplify)

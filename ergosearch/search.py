@@ -84,11 +84,13 @@ class Search:
         self.dynamic = ctl["method"] == "dynamic"
         self.domain = domain_from_settings(s, case.path / "constant")
         flux, _ = case.fluxes()
-        times = case.velocity().times
+        times = case.flow_times()
         scale = float(s["flow"]["scale"])
         # DT of the case (constant/transportProperties), unless this run's --set changes the set-up's D
         self.D = diffusion(s) if diffusion(s) != diffusion(case.settings) else case.D
-        self.transport = Transport(mesh, flux * scale, times, self.D, s["transport"]["substeps"]) if self.dynamic else None
+        run_flux = flux if scale == 1.0 else flux * scale  # no copy of the flux history unless scaled
+        self.transport = Transport(mesh, run_flux, times, self.D, s["transport"]["substeps"]) if self.dynamic else None
+        del run_flux
         self.potential = Potential(case.fem, float(ctl["alpha"]), cell_xy, self.areas, ctl["projection"])
         self.sensor = dict(ag["sensor"])
         self.sensing = Sensing(cell_xy, self.sensor)

@@ -156,13 +156,15 @@ class Transport:
         self.areas = mesh.cell_areas
         self._tiny = TINY / float(self.areas.sum())
         self._init_entries(mesh)
-        self._init_fluxes(fl, t)
         lat = None if kernel == "generic" or self.nonorthogonal else _lattice(mesh, self)
+        self._init_fluxes(fl, t, lat)
         if kernel == "lattice" and lat is None:
             raise ValueError("the mesh is not a lattice of equal axis-aligned square cells: use kernel='generic'")
         self.kernel = "lattice" if lat is not None else "generic"
         nc, ng = self.n_cells, self._n_ghost
         if lat is not None:
+            for name in ("frow", "facecell", "sgn"):
+                del lat[name]  # only needed to fill lat["flux"]
             self._lat = lat
             for name in ("_flux", "_bflux", "_ga", "_r", "_ro", "_c", "_nb", "_sign", "_k", "_w", "_order",
                          "_entry_out", "_entry_cell", "_off"):
@@ -245,7 +247,7 @@ class Transport:
             self._k = np.zeros((2, 1))
             self._w = np.zeros(1)
 
-    def _init_fluxes(self, fl: np.ndarray, t: np.ndarray) -> None:
+    def _init_fluxes(self, fl: np.ndarray, t: np.ndarray, lat: dict | None = None) -> None:
         mesh = self.mesh
         nf, ni, nc = mesh.n_faces, mesh.n_internal, mesh.n_cells
         if fl.ndim != 2 or fl.shape[1] != nf:
@@ -269,13 +271,24 @@ class Transport:
                                  "largest face flux): project it with ergosearch.flow.project")
         of = open_faces(mesh)
         self.times = t
-        # outward flux of every entry (the neighbour side is the exact negative of the owner side)
-        ent = np.concatenate([fl[:, :ni], -fl[:, :ni], fl[:, of]], axis=1)
-        self._flux = np.ascontiguousarray(ent[:, self._order])
+        # outward flux of every entry (the neighbour side is the exact negative of the owner side),
+        # a snapshot at a time (no whole-history temporaries: memory); the lattice kernel keeps them
+        # on its grid instead
+        if lat is None:
+            self._flux = np.empty((len(fl), 2 * ni + len(of)))
+        else:
+            lat["flux"] = np.zeros((len(fl), 2, lat["size"]))
         self._bflux = np.ascontiguousarray(fl[:, of])
         # stability: 2 outflux + D sum(c) <= budget V / h in every cell; between two snapshots the
         # outflux is at most the larger of the two (it is convex in the interpolation weight)
-        outs = [np.bincount(self._entry_cell, np.maximum(f, 0.0), nc) for f in self._flux]
+        outs = []
+        for k, f in enumerate(fl):
+            e = np.concatenate([f[:ni], -f[:ni], f[of]])[self._order]
+            if lat is None:
+                self._flux[k] = e
+            else:
+                lat["flux"][k, lat["frow"], lat["facecell"]] = e * lat["sgn"]
+            outs.append(np.bincount(self._entry_cell, np.maximum(e, 0.0), nc))
         budget = 1.0 - (NONORTH_BUDGET if self.nonorthogonal else 0.0)
         diff = self.D * self._csum
         pairs = [(k, k + 1) for k in range(len(outs) - 1)] or [(0, 0)]
@@ -394,11 +407,10 @@ def _lattice(mesh: FvMesh, tr: Transport) -> dict | None:
     if len(np.unique(slot[ghost])) != ghost.sum() or np.isin(slot[ghost], slot[~ghost]).any():
         return None                                      # two faces in one place (a baffle)
     sgn = np.where(direction % 2 == 0, 1.0, -1.0)
-    flux = np.zeros((len(tr.times), 2, size))
-    flux[:, frow, facecell] = tr._flux * sgn
     gent = np.flatnonzero(ghost)
     gent = gent[np.argsort(tr._nb[gent])]                # in open-face order
-    return {"size": size, "P": P, "cell": q, "flags": flags, "flux": flux,
+    # "flux" (snapshots, 2, size) is filled by _init_fluxes from the entries' fluxes: frow/facecell/sgn
+    return {"size": size, "P": P, "cell": q, "flags": flags, "frow": frow, "facecell": facecell, "sgn": sgn,
             "h": h, "dz": dz, "inv_v": 1.0 / float(vol[0]), "oq": qc[gent],
             "obit": (1 << direction[gent]).astype(np.uint8),
             "oslot": np.stack([frow[gent], facecell[gent]]).astype(np.int64), "osign": sgn[gent]}
