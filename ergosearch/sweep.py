@@ -461,7 +461,7 @@ def _run_on(client: Any, todo: list[tuple[Point, bool]], root: Path, result: Swe
                TimeElapsedColumn(), TimeRemainingColumn())
     pending = dict(futures)
     ac = as_completed(list(futures))
-    with Progress(*columns, console=console, transient=False) as progress:
+    with Progress(*columns, console=console, transient=False, refresh_per_second=2) as progress:
         cases = progress.add_task("cases", total=len(futures))
         steps = progress.add_task("control steps", total=sum(p.steps for p in futures.values()))
         last_poll = 0.0
@@ -483,7 +483,7 @@ def _run_on(client: Any, todo: list[tuple[Point, bool]], root: Path, result: Swe
                                            f"(see {root / p.name / ERROR_FILE})", highlight=False)
                 progress.advance(cases)
             now = time.perf_counter()
-            if now - last_poll > 1.0 or batch:
+            if now - last_poll > 2.0 or batch:
                 last_poll = now
                 done_steps = sum(p.steps for f, p in futures.items() if f not in pending)
                 for p in pending.values():
@@ -491,7 +491,7 @@ def _run_on(client: Any, todo: list[tuple[Point, bool]], root: Path, result: Swe
                     done_steps += min(p.steps, int(round(t / p.dt))) if t is not None else 0
                 progress.update(steps, completed=done_steps)
             if not batch:
-                time.sleep(0.2)
+                time.sleep(0.25)
 
 
 # -- the numbers ----------------------------------------------------------------------------------
@@ -648,11 +648,16 @@ def check_acceptance(rows: list[dict] | str | Path, tol: float = TOLERANCE) -> l
                          f"lambda {lam:g}, T {T:g} s: {kd:.4f} vs {ks:.4f} (difference {kd - ks:+.4f})"))
     s3 = f"|eta - kappa| <= {tol:g} for the dynamic method at every lambda"
     worst = None
+    over: dict[float, list[float]] = {}
     for t in sorted({r["T"] for r in rows}):
         for x in lams:
             e, k = mean_at("dynamic", x, "eta", t), mean_at("dynamic", x, "kappa", t)
-            if e is not None and k is not None and (worst is None or abs(e - k) > abs(worst[2] - worst[3])):
+            if e is None or k is None:
+                continue
+            if worst is None or abs(e - k) > abs(worst[2] - worst[3]):
                 worst = (x, t, e, k)
+            if abs(e - k) > tol:
+                over.setdefault(x, []).append(t)
     n_dyn = len({r["lambda"] for r in rows if r["method"] == "dynamic"})
     if worst is None:
         out.append(Check(s3, "n/a", "no dynamic point"))
@@ -660,7 +665,10 @@ def check_acceptance(rows: list[dict] | str | Path, tol: float = TOLERANCE) -> l
         x, t, e, k = worst
         out.append(Check(s3, "pass" if abs(e - k) <= tol else "fail",
                          f"{n_dyn} lambdas, every T of the CSV; worst lambda {x:g} at T {t:g} s: eta {e:.4f}, "
-                         f"kappa {k:.4f} (difference {e - k:+.4f})"))
+                         f"kappa {k:.4f} (difference {e - k:+.4f})"
+                         + ("; over the tolerance at lambda " + ", ".join(
+                             f"{lam:g} (T {', '.join(f'{u:g}' for u in ts)} s)" for lam, ts in sorted(over.items()))
+                            if over else "")))
     return out
 
 
@@ -733,9 +741,10 @@ def sweep(
     err = Console(stderr=True)
     try:
         only_list = [n.strip() for item in (only or []) for n in item.split(",") if n.strip()]
-        result = run_sweep(lambdas=_parse_list(lambdas, float, "--lambdas"), methods=_parse_list(methods, str, "--methods"),
-                           seeds=_parse_list(seeds, int, "--seeds"), duration=duration, root=root, template=template,
-                           overrides=set_ or [], scheduler=scheduler, workers=workers, force=force, only=only_list,
+        result = run_sweep(lambdas=_parse_list(lambdas, float, "--lambdas"),
+                           methods=_parse_list(methods, str, "--methods"), seeds=_parse_list(seeds, int, "--seeds"),
+                           duration=duration, root=root, template=template, overrides=set_ or [],
+                           scheduler=scheduler, workers=workers, force=force, only=only_list,
                            times=_parse_list(times, float, "--times") if times else None, console=console,
                            report_only=report_only)
     except (SweepError, SettingsError, CaseFileError, ValueError, OSError) as exc:

@@ -171,7 +171,9 @@ def test_the_acceptance_checks():
     bad = _rows([(50, "dynamic", 1, 0.40, 0.42), (50, "static", 1, 0.40, 0.70),
                  (1000, "dynamic", 1, 0.50, 0.52), (1000, "static", 1, 0.40, 0.70),
                  (1, "dynamic", 1, 0.50, 0.60)])
-    assert [c.status for c in sw.check_acceptance(bad)] == ["fail", "fail", "fail"]
+    checks = sw.check_acceptance(bad)
+    assert [c.status for c in checks] == ["fail", "fail", "fail"]
+    assert "over the tolerance at lambda 1 (T 900 s)" in checks[2].detail
     # seeds are averaged: one seed below, the mean above
     seeds = _rows([(50, "dynamic", 1, 0.38, 0.40), (50, "dynamic", 2, 0.50, 0.52), (50, "static", 1, 0.40, 0.7),
                    (50, "static", 2, 0.40, 0.7)])
