@@ -26,7 +26,7 @@ from ergosearch.case import Case, build_case
 from ergosearch.foamio import read_field, write_field
 from transport import bench_transport
 from potential import bench_potential
-from step import bench_cavity_scenario, bench_step
+from step import bench_cavity_scenario, bench_step, bench_unije_mission
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -75,7 +75,8 @@ def bench_field_io(repeat: int, work: Path) -> list[dict]:
 
 
 BENCHMARKS = {"init": bench_init, "field_io": bench_field_io, "potential": bench_potential, "step": bench_step,
-              "cavity_scenario": bench_cavity_scenario, "transport": bench_transport}
+              "cavity_scenario": bench_cavity_scenario, "transport": bench_transport,
+              "unije_mission": bench_unije_mission}
 
 
 def _t(seconds: float) -> str:

@@ -42,3 +42,19 @@ def bench_cavity_scenario(repeat: int, work: Path) -> list[dict]:
     Search(c, c.settings).run(restart=True)
     return [{"name": "whole cavity scenario (T = 900 s, 4500 steps, dynamic)",
              "seconds": [time.perf_counter() - t0], "target_s": 120.0}]
+
+
+def bench_unije_mission(repeat: int, work: Path) -> list[dict]:
+    """The whole Unije mission by the CLI's own code (3 h of drift, 6 flights, 5 breaks; 7100 steps),
+    with compensation; the slowest step against dt = 3 s. One run (about a minute and a half)."""
+    case = work / "unije-mission"
+    if not case.exists():
+        build_case("unije", case, force=True)
+    c = Case(case)
+    t0 = time.perf_counter()
+    summary = Search(c, c.settings).run(restart=True)
+    wall = time.perf_counter() - t0
+    return [{"name": f"whole unije mission (T = 21300 s, 7100 steps, 6 flights): eta {summary.eta:.3f}, "
+                     f"kappa {summary.kappa:.3f}; slowest step {1000 * summary.max_step_seconds:.0f} ms "
+                     f"(dt = 3000 ms)",
+             "seconds": [wall], "target_s": 180.0, "max_step_s": summary.max_step_seconds}]

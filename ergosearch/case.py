@@ -155,7 +155,8 @@ def boundary_u(mesh: FvMesh) -> dict[str, dict]:
     return out
 
 
-def _write_system(root: Path, s: dict) -> None:
+def write_system(root: Path, s: dict) -> None:
+    """Write system/controlDict, fvSchemes and fvSolution for the set-up s (scalarTransportFoam, as the paper)."""
     dt = s["control"]["dt"] / s["transport"]["substeps"]
     write_dict(root / "system/controlDict", "controlDict", {
         "application": "scalarTransportFoam",
@@ -328,7 +329,7 @@ def _build(s: dict, tdir: Path, root: Path, dest: Path, say: Callable[[str], Non
     write_field(root / "0/m", m0, boundary_m(fvm), DIM_M, location="0")
     d = diffusion(s)
     write_transport(root, d)
-    _write_system(root, s)
+    write_system(root, s)
     (root / SETUP_FILE).write_text(settings_mod.dump(s, SETUP_HEADER))
     t = lap("fields", t)
 

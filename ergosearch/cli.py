@@ -219,6 +219,16 @@ def export(
     console.print(f"wrote {tracks}\nwrote {grid}")
 
 
+def _mount_sweep() -> None:
+    from .sweep import sweep
+
+    app.command("sweep", help="Lambda sweeps of the cavity (or any template) on Dask: a case per point under "
+                              "--root, finished points skipped; CSV, figure and the paper's checks.")(sweep)
+
+
+_mount_sweep()
+
+
 def main() -> None:  # pragma: no cover
     app()
 

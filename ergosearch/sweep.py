@@ -208,7 +208,7 @@ def prepare_point(root: Path, base: Path, base_settings: dict, p: Point, force: 
     """Make (or update) the case folder of a point; returns whether its run must start from t = 0.
     A point folder that is already right is not touched (not even its mtimes)."""
     from . import settings as settings_mod
-    from .case import SETUP_FILE, _write_system
+    from .case import SETUP_FILE, write_system
     from .output import latest_time
 
     path = root / p.name
@@ -222,7 +222,7 @@ def prepare_point(root: Path, base: Path, base_settings: dict, p: Point, force: 
         for sub in ("0", "constant", "system"):
             shutil.copytree(base / sub, tmp / sub)
         (tmp / SETUP_FILE).write_text(settings_mod.dump(s, _header(p)))
-        _write_system(tmp, s)
+        write_system(tmp, s)
         (tmp / f"{p.name}.foam").touch()
         tmp.rename(path)
         return True
@@ -232,7 +232,7 @@ def prepare_point(root: Path, base: Path, base_settings: dict, p: Point, force: 
         current = None
     if current != s:
         (path / SETUP_FILE).write_text(settings_mod.dump(s, _header(p)))
-        _write_system(path, s)
+        write_system(path, s)
     used = path / "postProcessing" / "search.yaml"
     if used.is_file():
         try:

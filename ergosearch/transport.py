@@ -371,7 +371,9 @@ def _lattice(mesh: FvMesh, tr: Transport) -> dict | None:
     south; bits 4-7 open. A face's flux is kept at its west or south cell."""
     nc = mesh.n_cells
     vol = mesh.cell_volumes
-    if np.ptp(vol) > 1e-12 * vol.max():
+    # equal cells up to the round-off of their geometry (which grows with |x| / h: 2e-12 for 10 m cells
+    # in UTM); the kernel divides by each cell's own volume, so conservation stays exact
+    if np.ptp(vol) > 1e-9 * vol.max():
         return None
     dz = mesh.thickness
     h = math.sqrt(float(vol[0]) / dz)
@@ -411,9 +413,16 @@ def _lattice(mesh: FvMesh, tr: Transport) -> dict | None:
     gent = gent[np.argsort(tr._nb[gent])]                # in open-face order
     # "flux" (snapshots, 2, size) is filled by _init_fluxes from the entries' fluxes: frow/facecell/sgn
     return {"size": size, "P": P, "cell": q, "flags": flags, "frow": frow, "facecell": facecell, "sgn": sgn,
-            "h": h, "dz": dz, "inv_v": 1.0 / float(vol[0]), "oq": qc[gent],
+            "h": h, "dz": dz, "inv_v": _on_grid(q, 1.0 / vol, size), "oq": qc[gent],
             "obit": (1 << direction[gent]).astype(np.uint8),
             "oslot": np.stack([frow[gent], facecell[gent]]).astype(np.int64), "osign": sgn[gent]}
+
+
+def _on_grid(q: np.ndarray, values: np.ndarray, size: int) -> np.ndarray:
+    """Cell values placed on the padded grid (0 elsewhere)."""
+    out = np.zeros(size)
+    out[q] = values
+    return out
 
 
 # -- the compiled kernels --------------------------------------------------------------------------
@@ -624,7 +633,7 @@ def _lat_gradient(mc, mE, mW, mN, mS, fl, z, gx_, gy_, hh, ih):
 def _lat_update(mc, mE, mW, mN, mS, fl, gx, gxE, gxW, gy, gyN, gyS, fE0, fE1, fW0, fW1, fN0, fN1, fS0, fS1, out,
                 c0, c1, a, ht, hh, dd, inv_v, tiny):
     """out = c0 out + c1 (m + ht L(m)) on a lattice (as `_gen_update`; c = dz inside, 2 dz to the
-    value 0 of an inflow face). Fluxes fE/fN are kept at the west/south cell of their face."""
+    value 0 of an inflow face; inv_v per cell). Fluxes fE/fN are kept at the west/south cell of their face."""
     b = 1.0 - a
     for k in prange(len(mc)):
         x = mc[k]
@@ -646,7 +655,7 @@ def _lat_update(mc, mE, mW, mN, mS, fl, gx, gxE, gxW, gy, gyN, gyS, fE0, fE1, fW
         dN = (n - x) if f & 4 else (x2 if ((f & 64) != 0) & (FN < 0.0) else 0.0)
         dS = (s_ - x) if f & 8 else (x2 if ((f & 128) != 0) & (FS < 0.0) else 0.0)
         res = (dd * dE - FE * vE) + (dd * dW - FW * vW) + (dd * dN - FN * vN) + (dd * dS - FS * vS)
-        v = x + ht * res * inv_v
+        v = x + ht * res * inv_v[k]
         v = v if v >= tiny else 0.0
         out[k] = c0 * out[k] + c1 * v  # out is finite: with c0 = 0 this is exactly c1 v
 
@@ -680,6 +689,6 @@ def _lat_advance(mm, g, z, t, ht, nsub, times, flux, fl, P, h, dz, inv_v, oq, ob
             _lat_update(mc, mE, mW, mN, mS, flc, gx[lo:hi], gx[lo + 1:hi + 1], gx[lo - 1:hi - 1], gy[lo:hi],
                         gy[lo + P:hi + P], gy[lo - P:hi - P], f0[0, lo:hi], f1[0, lo:hi], f0[0, lo - 1:hi - 1],
                         f1[0, lo - 1:hi - 1], f0[1, lo:hi], f1[1, lo:hi], f0[1, lo - P:hi - P], f1[1, lo - P:hi - P],
-                        dst[lo:hi], 0.0 if stage == 0 else 0.5, 1.0 if stage == 0 else 0.5, a, ht, hh, dd, inv_v,
-                        tiny)
+                        dst[lo:hi], 0.0 if stage == 0 else 0.5, 1.0 if stage == 0 else 0.5, a, ht, hh, dd,
+                        inv_v[lo:hi], tiny)
     return outflow
