@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 from ergosearch.case import Case, build_case
-from ergosearch.search import Search
+from ergosearch.search import Search, effective_settings
 
 COMPONENTS = ["potential", "avoidance", "sensing", "transport", "targets", "total"]
 
@@ -19,10 +19,12 @@ def bench_step(repeat: int, work: Path) -> list[dict]:
     if not case.exists():
         build_case("unije", case, force=True)
     c = Case(case)
-    search = Search(c, c.settings)
+    # steps of a flight (the template's first 3 h nobody flies): the mission from t = 0
+    search = Search(c, effective_settings(c, None, ["mission.delay=0"]))
     search.reset()
-    for _ in range(20):  # warm-up: compiled kernels, caches
+    for _ in range(20):  # warm-up: compiled kernels, caches; all 5 agents take off meanwhile
         search.step()
+    assert int(search.flight.astype(bool).sum()) == search.n_agents
     per = {k: [] for k in COMPONENTS}
     for _ in range(max(50, 20 * repeat)):
         for k, v in zip(COMPONENTS, search.step()):

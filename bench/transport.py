@@ -31,7 +31,11 @@ tr = Transport(c.mesh, flux, times, c.D)
 m = c.m0
 for k in range(20):
     m, _ = tr.step(m, 10800.0 + 3.0 * k, 3.0)
-print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, tr.nbytes() / 2**20)
+# VmHWM, the peak of this process's own memory: ru_maxrss would carry over the parent's peak
+# through fork + exec (Linux keeps it across execve), i.e. measure the benchmark, not the probe
+hwm = [ln for ln in open("/proc/self/status") if ln.startswith("VmHWM:")]
+peak = float(hwm[0].split()[1]) / 1024 if hwm else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+print(peak, tr.nbytes() / 2**20)
 """
 
 
