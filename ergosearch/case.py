@@ -40,6 +40,7 @@ from .flow import FluxReport, imbalance, interpolate_to_faces, project
 from .foamio import CaseFileError, read_dict, read_field, write_dict, write_field
 from .fvmesh import FvMesh, read_polymesh, structured_mesh, write_polymesh
 from .geometry import Domain, Projection, geojson_domain, rectangle_domain
+from .mission import resolve_base
 from .opendrift import Particles, first_time, in_water, kde_density, read_particles, silverman_bandwidth
 from .settings import SettingsError
 
@@ -272,6 +273,9 @@ def _build(s: dict, tdir: Path, root: Path, dest: Path, say: Callable[[str], Non
         s["domain"]["coastline"] = src.name
     else:
         domain = domain_from_settings(s, root / "constant")
+    ag = s["agents"]  # a base on land or outside is refused now, not first at run time
+    resolve_base(s["mission"]["base"], domain, s["domain"]["kind"] == "geojson",
+                 2 * ag["min_turn_radius"] + ag["clearance"])
     notes: list[tuple[str, str]] = []
     flow_src = _copy_input(s, "flow", "file", tdir, root) if s["flow"]["kind"] == "netcdf" else None
     track_src = _copy_input(s, "targets", "file", tdir, root) if s["targets"]["source"] == "opendrift" else None

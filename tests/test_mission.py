@@ -188,3 +188,10 @@ def test_unije_mission_acceptance_compensation_against_none(unije_case, tmp_path
     assert eta_0 - kappa_0 >= 0.04
     assert (unije_case / "postProcessing/trajectories.geojson").is_file()
     assert (unije_case / "postProcessing/m.nc").is_file()
+
+
+def test_init_refuses_a_base_on_land(tmp_path):
+    r = CliRunner().invoke(app, ["init", "unije", str(tmp_path / "u"), "--set", "mesh.fvm_cell_size=200",
+                                 "--set", "mesh.fem_size=400", "--set", "mission.base=[14.375, 44.64]"])
+    assert r.exit_code == 2 and "mission.base" in r.output and "on land" in r.output
+    assert not (tmp_path / "u").exists() and list(tmp_path.iterdir()) == []
