@@ -38,6 +38,7 @@ from scipy.spatial import cKDTree
 from .currents import Snapshots
 from .epoch import iso, seconds_since
 from .foamio import CaseFileError
+from .ncfile import open_netcdf
 from .fvmesh import FvMesh
 from .geometry import Projection
 
@@ -91,15 +92,7 @@ class CurrentsReport:
 
 
 def _open(path: Path):
-    import xarray as xr
-
-    if not path.is_file():
-        raise CaseFileError(f"{path}: current file is missing (flow.file)")
-    try:
-        return xr.open_dataset(path)
-    except Exception as exc:  # netCDF4/h5netcdf/scipy raise many types on a bad file
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise CaseFileError(f"{path}: cannot be read as netCDF ({first})") from None
+    return open_netcdf(path, "current file", "flow.file")
 
 
 def _attr(var, name: str) -> str:

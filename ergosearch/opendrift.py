@@ -30,6 +30,7 @@ from scipy.spatial import cKDTree
 
 from .epoch import iso, seconds_since
 from .foamio import CaseFileError
+from .ncfile import open_netcdf
 from .geometry import Domain
 
 __all__ = ["Particles", "read_particles", "first_time", "in_water", "kde_density", "silverman_bandwidth",
@@ -53,15 +54,7 @@ class Particles:
 
 
 def _open(path: Path):
-    import xarray as xr
-
-    if not path.is_file():
-        raise CaseFileError(f"{path}: trajectory file is missing (targets.file)")
-    try:
-        return xr.open_dataset(path)
-    except Exception as exc:  # netCDF4/h5netcdf/scipy raise many types on a bad file
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise CaseFileError(f"{path}: cannot be read as netCDF ({first})") from None
+    return open_netcdf(path, "trajectory file", "targets.file")
 
 
 def _find(ds, names: tuple[str, ...], standard_name: str):

@@ -35,10 +35,11 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 from scipy.sparse.linalg import splu
-from skfem import Basis, BilinearForm, ElementTriP1, MeshTri, asm
-from skfem.helpers import dot, grad
+from skfem import Basis, ElementTriP1, MeshTri, asm
 
 from .femmesh import FemMesh, PointLocator
+from .forms import laplace
+from .forms import mass as mass_form
 
 try:  # optional: a supernodal Cholesky is faster than SuperLU where it is installed
     from sksparse.cholmod import cholesky as _cholmod
@@ -52,16 +53,6 @@ LINEAR_NEIGHBOURS = 8  # nearest cell centres searched by 'linear' (triangles, o
 LINEAR_RADIUS = 2.5  # ... within this many local cell sizes of the node
 CHUNK = 2048  # nodes per batch of the triangle search of 'linear'
 NEAR_ELEMENTS = 6  # candidates (by centroid) for the element nearest a point outside the mesh
-
-
-@BilinearForm
-def _stiffness(u, v, w):
-    return dot(grad(u), grad(v))
-
-
-@BilinearForm
-def _mass(u, v, w):
-    return u * v
 
 
 class _Factor:
@@ -219,8 +210,8 @@ class Potential:
             raise ValueError("Potential: the FEM mesh has nodes in no triangle (the matrix would be singular)")
         mesh = MeshTri(np.ascontiguousarray(self.points.T), np.ascontiguousarray(self.triangles.T))
         basis = Basis(mesh, ElementTriP1())
-        stiffness = asm(_stiffness, basis).tocsr()
-        mass = asm(_mass, basis).tocsr()
+        stiffness = asm(laplace, basis).tocsr()
+        mass = asm(mass_form, basis).tocsr()
         self.node_weights = np.asarray(mass.sum(axis=1)).ravel()  # integral of phi_i, m^2
         if self.lumped:
             mass = sp.diags(self.node_weights, format="csr")

@@ -23,7 +23,7 @@ import yaml
 from . import settings as settings_mod
 from .agents import advance, heading_rate, wrap
 from .avoidance import Avoidance
-from .case import Case, areas_in_metres, diffusion, domain_from_settings, time_name
+from .case import Case, areas_in_metres, diffusion, domain_from_settings
 from .exports import write_m_netcdf, write_trajectories_geojson
 from .mission import flights, resolve_base, return_time
 from .output import (AGENTS, METRICS, TIMING, CsvLog, TimeState, clear_after, latest_time, read_time, write_targets,

@@ -23,9 +23,10 @@ from scipy.sparse.linalg import LinearOperator, cg, splu, spsolve
 import skfem
 from skfem import (Basis, BilinearForm, ElementTriP1, ElementTriP2,
                    ElementVector, MeshTri, asm)
-from skfem.helpers import div, dot, grad
+from skfem.helpers import div, grad
 
 from .femmesh import PointLocator
+from .forms import laplace, mass
 
 __all__ = ["lid_driven_stokes", "StokesFlow", "PointLocator"]
 
@@ -33,16 +34,6 @@ __all__ = ["lid_driven_stokes", "StokesFlow", "PointLocator"]
 @BilinearForm
 def _divergence(u, q, w):
     return div(u) * q
-
-
-@BilinearForm
-def _laplace(u, v, w):
-    return dot(grad(u), grad(v))
-
-
-@BilinearForm
-def _mass(u, v, w):
-    return u * v
 
 
 def _factor_spd(a: csr_matrix):
@@ -124,7 +115,7 @@ class StokesFlow:
                 return -w["uy"] * grad(v)[0] + w["ux"] * grad(v)[1]
 
             prolong = _stream_function_space(sb, self.lid_nodes[0])
-            a = prolong.T @ asm(_laplace, sb) @ prolong
+            a = prolong.T @ asm(laplace, sb) @ prolong
             b = prolong.T @ asm(rhs, sb, ux=ux, uy=uy)
             self._psi = prolong @ _factor_spd(a).solve(b)
         return self._psi
@@ -244,8 +235,8 @@ def lid_driven_stokes(points: np.ndarray, triangles: np.ndarray, lid: np.ndarray
     scalar = basis_u.with_element(ElementTriP2())
     b = asm(_divergence, basis_u, basis_p).tocsc()
     ix1, ix2 = basis_u.split_indices()
-    lap = asm(_laplace, scalar).tocsr()
-    mass_p = asm(_mass, basis_p)
+    lap = asm(laplace, scalar).tocsr()
+    mass_p = asm(mass, basis_p)
 
     lid_f, wall_f = _lid_facets(mesh, lid)
     fixed = scalar.get_dofs(facets=mesh.boundary_facets()).all()

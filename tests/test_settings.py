@@ -1,7 +1,6 @@
 from pathlib import Path
 
 import pytest
-import yaml
 
 from ergosearch import docs
 from ergosearch.case import TEMPLATES, template_settings
