@@ -21,6 +21,7 @@ from matplotlib.path import Path as MplPath  # noqa: E402
 from matplotlib.font_manager import FontProperties  # noqa: E402
 from matplotlib.ticker import FuncFormatter, MaxNLocator  # noqa: E402
 from PIL import Image  # noqa: E402
+from .case import diffusion  # noqa: E402
 
 if TYPE_CHECKING:
     from .report import Frame, Progress, Run
@@ -80,13 +81,17 @@ def labels(runs: list[Run]) -> list[str]:
     (flow scale, D)."""
     out = []
     scales = {float(r.settings["flow"]["scale"]) for r in runs}
-    ds = {r.case.D for r in runs}
+    def used_d(r: Run) -> float:  # as the run chose it: its --set D, else the case's DT
+        d = diffusion(r.settings)
+        return d if d != diffusion(r.case.settings) else r.case.D
+
+    ds = {used_d(r) for r in runs}
     for r in runs:
         extra = [r.method]
         if len(scales) > 1:
             extra.append(f"flow x{float(r.settings['flow']['scale']):g}")
         if len(ds) > 1:
-            extra.append(f"D = {r.case.D:g} m²/s")
+            extra.append(f"D = {used_d(r):.3g} m²/s")
         out.append(f"{r.name} ({', '.join(extra)})")
     return out
 

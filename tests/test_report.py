@@ -176,3 +176,19 @@ def test_bad_input_exits_2_with_one_line(cases, tmp_path):
     _assert_clean_error(report(dyn, "--time", "15"), str(dyn), "no time directory for --time 15", "0, 10, 20, 30")
     _assert_clean_error(report(dyn, sta, "--animate"), "--animate")
     _assert_clean_error(report(dyn, fresh), "fresh", "no run yet")
+
+
+def test_overlay_labels_tell_runs_apart_by_the_D_they_used():
+    from types import SimpleNamespace
+
+    from ergosearch.figures import labels
+
+    def run(name, d_set):
+        case_s = {"transport": {"D": None, "drift_error": {"e": 330.0, "t": 10800.0}}, "flow": {"scale": 1.0}}
+        used = {"transport": {**case_s["transport"], "D": d_set}, "flow": {"scale": 1.0}}
+        case = SimpleNamespace(D=330.0 ** 2 / 21600.0, settings=case_s)
+        return SimpleNamespace(name=name, method="dynamic", settings=used, case=case)
+
+    a, b = labels([run("U", None), run("U0", 0.0)])
+    assert a == "U (dynamic, D = 5.04 m²/s)" and b == "U0 (dynamic, D = 0 m²/s)"
+    assert labels([run("U", None), run("V", None)]) == ["U (dynamic)", "V (dynamic)"]
