@@ -14,7 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ergosearch.case import Case, build_case
+from benchcases import case_in
+from ergosearch.case import Case
 from ergosearch.potential import Potential
 
 AGENTS = 5
@@ -22,10 +23,7 @@ STEPS_PER_REPEAT = 20
 
 
 def _case(work: Path) -> Case:
-    dest = work / "pot-unije"
-    if not dest.exists():
-        build_case("unije", dest)
-    return Case(dest)
+    return Case(case_in(work, "pot-unije"))
 
 
 def bench_potential(repeat: int, work: Path) -> list[dict]:

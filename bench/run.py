@@ -24,6 +24,7 @@ from rich.table import Table
 
 from ergosearch.case import Case, build_case
 from ergosearch.foamio import read_field, write_field
+from benchcases import case_in
 from transport import bench_transport
 from potential import bench_potential
 from step import bench_cavity_scenario, bench_step, bench_unije_mission
@@ -52,10 +53,7 @@ def bench_init(repeat: int, work: Path) -> list[dict]:
 
 
 def bench_field_io(repeat: int, work: Path) -> list[dict]:
-    case = work / "init-unije"
-    if not case.exists():
-        build_case("unije", case, force=True)
-    c = Case(case)
+    c = Case(case_in(work, "init-unije"))
     n = c.mesh.n_cells
     m = np.random.default_rng(0).random(n)
     u = np.random.default_rng(1).random((n, 3))

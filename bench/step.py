@@ -8,17 +8,15 @@ import statistics
 import time
 from pathlib import Path
 
-from ergosearch.case import Case, build_case
+from benchcases import case_in
+from ergosearch.case import Case
 from ergosearch.search import Search, effective_settings
 
 COMPONENTS = ["potential", "avoidance", "sensing", "transport", "targets", "total"]
 
 
 def bench_step(repeat: int, work: Path) -> list[dict]:
-    case = work / "init-unije"
-    if not case.exists():
-        build_case("unije", case, force=True)
-    c = Case(case)
+    c = Case(case_in(work, "init-unije"))
     # steps of a flight (the template's first 3 h nobody flies): the mission from t = 0
     search = Search(c, effective_settings(c, None, ["mission.delay=0"]))
     search.reset()
@@ -35,27 +33,23 @@ def bench_step(repeat: int, work: Path) -> list[dict]:
     return rows
 
 
-def bench_cavity_scenario(repeat: int, work: Path) -> list[dict]:
-    case = work / "cavity-scenario"
-    if not case.exists():
-        build_case("cavity", case, force=True)
-    c = Case(case)
+def _whole_run(work: Path, template: str) -> tuple[float, object]:
+    """Wall time (s) and summary of a whole run of the template at its default size."""
+    c = Case(case_in(work, f"{template}-scenario", template))
     t0 = time.perf_counter()
-    Search(c, c.settings).run(restart=True)
-    return [{"name": "whole cavity scenario (T = 900 s, 4500 steps, dynamic)",
-             "seconds": [time.perf_counter() - t0], "target_s": 120.0}]
+    summary = Search(c, c.settings).run(restart=True)
+    return time.perf_counter() - t0, summary
+
+
+def bench_cavity_scenario(repeat: int, work: Path) -> list[dict]:
+    wall, _ = _whole_run(work, "cavity")
+    return [{"name": "whole cavity scenario (T = 900 s, 4500 steps, dynamic)", "seconds": [wall], "target_s": 120.0}]
 
 
 def bench_unije_mission(repeat: int, work: Path) -> list[dict]:
     """The whole Unije mission by the CLI's own code (3 h of drift, 6 flights, 5 breaks; 7100 steps),
     with compensation; the slowest step against dt = 3 s. One run (about a minute and a half)."""
-    case = work / "unije-mission"
-    if not case.exists():
-        build_case("unije", case, force=True)
-    c = Case(case)
-    t0 = time.perf_counter()
-    summary = Search(c, c.settings).run(restart=True)
-    wall = time.perf_counter() - t0
+    wall, summary = _whole_run(work, "unije")
     return [{"name": f"whole unije mission (T = 21300 s, 7100 steps, 6 flights): eta {summary.eta:.3f}, "
                      f"kappa {summary.kappa:.3f}; slowest step {1000 * summary.max_step_seconds:.0f} ms "
                      f"(dt = 3000 ms)",

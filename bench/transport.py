@@ -12,7 +12,8 @@ import time
 from pathlib import Path
 
 from ergosearch import openfoam
-from ergosearch.case import DIM_M, Case, boundary_m, build_case
+from benchcases import case_in
+from ergosearch.case import DIM_M, Case, boundary_m
 from ergosearch.foamio import write_dict, write_field
 from ergosearch.transport import Transport
 
@@ -37,13 +38,6 @@ hwm = [ln for ln in open("/proc/self/status") if ln.startswith("VmHWM:")]
 peak = float(hwm[0].split()[1]) / 1024 if hwm else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 print(peak, tr.nbytes() / 2**20)
 """
-
-
-def _case(work: Path, name: str, overrides: list[str]) -> Path:
-    path = work / name
-    if not path.exists():
-        build_case("unije", path, overrides, force=True)
-    return path
 
 
 def _kernel_times(case: Path, runs: int, snapshots: slice = slice(None)) -> tuple[list[float], Transport]:
@@ -101,7 +95,7 @@ def _memory(case: Path) -> tuple[float, float]:
 
 def bench_transport(repeat: int, work: Path) -> list[dict]:
     rows = []
-    base = _case(work, "init-unije", [])
+    base = case_in(work, "init-unije")
     runs = max(20, 4 * repeat)
     k61, tr = _kernel_times(base, runs)
     n0 = tr.n_cells
@@ -122,7 +116,7 @@ def bench_transport(repeat: int, work: Path) -> list[dict]:
                      "seconds": k61, "target_s": statistics.median(foam) / TARGET_SPEEDUP, "speedup": speedup})
     for factor, size in ((4, 20), (16, 10)):
         # two flow snapshots (0 and 1800 s) instead of 13: the same kernel work, a quicker init
-        case = _case(work, f"init-unije-{size}m", [f"mesh.fvm_cell_size={size}", "flow.duration=1800"])
+        case = case_in(work, f"init-unije-{size}m", "unije", [f"mesh.fvm_cell_size={size}", "flow.duration=1800"])
         times, trk = _kernel_times(case, max(5, repeat), slice(0, 2))  # two snapshots keep memory moderate
         pc = statistics.median(times) / (trk.n_cells * trk.last_substeps)
         rows.append({"name": f"transport kernel: {factor}x cells ({trk.n_cells}), one control period; "

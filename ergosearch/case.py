@@ -130,6 +130,13 @@ def diffusion(s: dict) -> float:
     return 0.0
 
 
+def run_diffusion(case_settings: dict, case_D: float, run_settings: dict) -> float:
+    """The D (m^2/s) a run uses: the case's DT (transportProperties, `case_D`), unless the run's
+    set-up (its --set) asks for another D or drift error than the case's own set-up."""
+    d = diffusion(run_settings)
+    return d if d != diffusion(case_settings) else case_D
+
+
 def boundary_m(mesh: FvMesh) -> dict[str, dict]:
     """boundaryField of m: walls zeroGradient, open sea inletOutlet (inflow brings m = 0), empty."""
     out = {}

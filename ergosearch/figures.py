@@ -21,7 +21,7 @@ from matplotlib.path import Path as MplPath  # noqa: E402
 from matplotlib.font_manager import FontProperties  # noqa: E402
 from matplotlib.ticker import FuncFormatter, MaxNLocator  # noqa: E402
 from PIL import Image  # noqa: E402
-from .case import diffusion  # noqa: E402
+from .case import run_diffusion  # noqa: E402
 
 if TYPE_CHECKING:
     from .report import Frame, Progress, Run
@@ -82,8 +82,7 @@ def labels(runs: list[Run]) -> list[str]:
     out = []
     scales = {float(r.settings["flow"]["scale"]) for r in runs}
     def used_d(r: Run) -> float:  # as the run chose it: its --set D, else the case's DT
-        d = diffusion(r.settings)
-        return d if d != diffusion(r.case.settings) else r.case.D
+        return run_diffusion(r.case.settings, r.case.D, r.settings)
 
     ds = {used_d(r) for r in runs}
     for r in runs:

@@ -23,7 +23,7 @@ import yaml
 from . import settings as settings_mod
 from .agents import advance, heading_rate, wrap
 from .avoidance import Avoidance
-from .case import Case, areas_in_metres, diffusion, domain_from_settings
+from .case import Case, areas_in_metres, domain_from_settings, run_diffusion
 from .exports import write_m_netcdf, write_trajectories_geojson
 from .mission import flights, resolve_base, return_time
 from .output import (AGENTS, METRICS, TIMING, CsvLog, TimeState, clear_after, latest_time, read_time, write_targets,
@@ -87,7 +87,7 @@ class Search:
         times = case.flow_times()
         scale = float(s["flow"]["scale"])
         # DT of the case (constant/transportProperties), unless this run's --set changes the set-up's D
-        self.D = diffusion(s) if diffusion(s) != diffusion(case.settings) else case.D
+        self.D = run_diffusion(case.settings, case.D, s)
         run_flux = flux if scale == 1.0 else flux * scale  # no copy of the flux history unless scaled
         self.transport = Transport(mesh, run_flux, times, self.D, s["transport"]["substeps"]) if self.dynamic else None
         del run_flux
@@ -103,6 +103,8 @@ class Search:
         # the mission: flights, base, landing zone
         self.n_agents = int(ag["count"])
         self.flights = flights(s["mission"], float(ctl["duration"]))
+        self._landing = {f.number: f.landing for f in self.flights}  # flight number -> landing time (s)
+        self._mission_step: int | None = None  # the step whose landings and take-offs are done
         self.return_to_base = bool(s["mission"]["return_to_base"])
         self.r_min = float(ag["min_turn_radius"])
         lonlat = s["domain"]["kind"] == "geojson"
@@ -149,6 +151,7 @@ class Search:
         self.homing = np.zeros(n, dtype=bool)
         self.late = 0
         self.avoid.start(np.zeros(0), np.zeros(0), np.zeros(0))
+        self._mission_step = None
         self._mission()
 
     @property
@@ -164,13 +167,12 @@ class Search:
 
     def _mission(self) -> None:
         """Landings and take-offs at self.t (once per time)."""
-        if getattr(self, "_mission_step", None) == self.k:
+        if self._mission_step == self.k:
             return
         self._mission_step = self.k
         t, air = self.t, self.air
         if len(air):
-            f = {fl.number: fl for fl in self.flights}
-            due = np.array([t >= f[self.flight[i]].landing - 1e-9 for i in air])
+            due = np.array([t >= self._landing[self.flight[i]] - 1e-9 for i in air])
             home = np.hypot(self.x[air] - self.base[0], self.y[air] - self.base[1]) <= self.land_radius
             landed = (self.homing[air] & home) | due
             self.late += int(np.sum(due & self.return_to_base & ~home))
@@ -289,8 +291,7 @@ class Search:
 
     def _turn_for_home(self, air: np.ndarray) -> None:
         """return_to_base: the agents whose time left is what the way home needs turn for home."""
-        landing = {f.number: f.landing for f in self.flights}
-        left = np.array([landing[self.flight[i]] for i in air]) - self.t - self.dt
+        left = np.array([self._landing[self.flight[i]] for i in air]) - self.t - self.dt
         need = return_time(self.x[air], self.y[air], self.base, self.land_radius, self.v, self.r_min)
         self.homing[air] |= left <= need
 
