@@ -22,7 +22,6 @@ domain); `is_geographic(case)` tells beforehand.
 
 from __future__ import annotations
 
-import csv
 import datetime as _dt
 import json
 import math
@@ -36,6 +35,8 @@ from . import __version__
 from .case import Case, domain_from_settings
 from .epoch import iso
 from .foamio import CaseFileError, read_field
+from .output import read_csv
+from .output import written_times as output_times
 
 __all__ = ["is_geographic", "write_trajectories_geojson", "write_m_netcdf", "written_times", "lonlat_grid"]
 
@@ -70,24 +71,12 @@ def _atomic_write(out: Path, write) -> Path:
 def _read_agents(path: Path) -> dict[str, np.ndarray]:
     if not path.is_file():
         raise CaseFileError(f"{path}: no agent trajectories (run the search first)")
-    with path.open(newline="") as f:
-        rows = list(csv.reader(f))
-    if not rows:
-        raise CaseFileError(f"{path}: empty file")
-    head = rows[0]
-    need = ("time", "agent", "x", "y")
-    missing = [k for k in need if k not in head]
+    cols = read_csv(path)
+    missing = [k for k in ("time", "agent", "x", "y") if k not in cols]
     if missing:
-        raise CaseFileError(f"{path}: missing column(s) {', '.join(missing)} (have {', '.join(head)})")
-    data = rows[1:]
-    try:
-        cols = {k: np.array([float(r[head.index(k)]) for r in data]) for k in need}
-        if "flight" in head:
-            cols["flight"] = np.array([float(r[head.index("flight")]) for r in data])
-        else:
-            cols["flight"] = np.ones(len(data))
-    except (ValueError, IndexError) as exc:
-        raise CaseFileError(f"{path}: a row is not numeric or is short ({exc})") from None
+        raise CaseFileError(f"{path}: missing column(s) {', '.join(missing)} (have {', '.join(cols)})")
+    if "flight" not in cols:
+        cols["flight"] = np.ones(len(cols["time"]))
     return cols
 
 
@@ -130,16 +119,7 @@ def write_trajectories_geojson(case_path: str | Path, out: str | Path | None = N
 
 def written_times(case_path: str | Path) -> list[tuple[float, Path]]:
     """(time s, m file) of every time directory of a case that holds an m (0/ included), by time."""
-    root = Path(case_path)
-    out = []
-    for d in root.iterdir():
-        if not d.is_dir() or d.name.endswith(".tmp") or not (d / "m").is_file():
-            continue
-        try:
-            out.append((float(d.name), d / "m"))
-        except ValueError:
-            continue
-    return sorted(out)
+    return [(t, d / "m") for t, d in output_times(Path(case_path), state=False)]
 
 
 def lonlat_grid(bbox: tuple[float, float, float, float], spacing: float) -> tuple[np.ndarray, np.ndarray]:

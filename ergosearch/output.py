@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,10 +20,11 @@ from typing import Any
 import numpy as np
 
 from .case import DIM_M, boundary_m, time_name
-from .foamio import read_field, write_field
+from .foamio import CaseFileError, read_field, write_field
 from .fvmesh import FvMesh
 
-__all__ = ["METRICS", "AGENTS", "TIMING", "CsvLog", "TimeState", "write_time", "latest_time", "read_time",
+__all__ = ["METRICS", "AGENTS", "TIMING", "CsvLog", "TimeState", "write_time", "written_times", "latest_time",
+           "read_csv", "read_time",
            "clear_after", "write_targets"]
 
 METRICS = ["time", "eta", "kappa", "detected", "outflow", "remaining", "targets_out", "flying"]
@@ -95,20 +97,51 @@ def write_time(case: Path, mesh: FvMesh, state: TimeState) -> Path:
     return final
 
 
-def latest_time(case: Path) -> float | None:
-    """The latest complete written time (> 0) of a run, or None."""
-    best = None
-    for d in case.iterdir():
+def written_times(case: Path, state: bool = True) -> list[tuple[float, Path]]:
+    """(time s, folder) of the complete time directories, increasing: 0 with its m, and every later
+    one with its m and (if `state`) the run's state (a folder being written is <t>.tmp, not listed)."""
+    out = []
+    for d in Path(case).iterdir():
         if not d.is_dir() or d.name.endswith(".tmp"):
             continue
         try:
             t = float(d.name)
         except ValueError:
             continue
-        if t > 0 and (d / "m").is_file() and (d / "uniform" / "state.json").is_file() \
-                and (d / "uniform" / "state.npz").is_file():
-            best = t if best is None or t > best else best
-    return best
+        if not (math.isfinite(t) and t >= 0 and (d / "m").is_file()):
+            continue
+        saved = (d / "uniform" / "state.json").is_file() and (d / "uniform" / "state.npz").is_file()
+        if t == 0 or not state or saved:
+            out.append((t, d))
+    return sorted(out)
+
+
+def latest_time(case: Path) -> float | None:
+    """The latest complete written time (> 0) of a run, or None."""
+    times = [t for t, _ in written_times(case) if t > 0]
+    return times[-1] if times else None
+
+
+def read_csv(path: Path) -> dict[str, np.ndarray]:
+    """One of the numeric CSV files of postProcessing/ as columns; a half-written last line (a
+    running case) is skipped. Raises CaseFileError naming the file if it cannot be read."""
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as exc:
+        raise CaseFileError(f"{path}: cannot be read ({exc.strerror})") from None
+    if not lines:
+        raise CaseFileError(f"{path}: empty file (no header)")
+    names = [n.strip() for n in lines[0].split(",")]
+    rows = lines[1:]
+    if rows and rows[-1].count(",") != len(names) - 1:
+        rows = rows[:-1]  # being written
+    if any(r.count(",") != len(names) - 1 for r in rows):
+        raise CaseFileError(f"{path}: rows do not match the header ({', '.join(names)})")
+    try:
+        data = np.loadtxt(rows, delimiter=",", ndmin=2) if rows else np.zeros((0, len(names)))
+    except ValueError as exc:
+        raise CaseFileError(f"{path}: not a numeric table ({exc})") from None
+    return {n: data[:, i] for i, n in enumerate(names)}
 
 
 def read_time(case: Path, mesh: FvMesh, t: float) -> TimeState:

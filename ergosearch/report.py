@@ -22,7 +22,6 @@ Times are in s, lengths in m, m and u in 1/m^2.
 from __future__ import annotations
 
 import json
-import math
 import shutil
 import subprocess
 from dataclasses import dataclass, field
@@ -40,7 +39,7 @@ from .case import SETUP_FILE, Case, areas_in_metres, domain_from_settings, time_
 from .flow import cell_velocity
 from .foamio import CaseFileError
 from .geometry import Domain
-from .output import read_time
+from .output import read_csv, read_time, written_times
 from .potential import Potential
 from .targets import Targets
 
@@ -52,28 +51,6 @@ COMPONENTS = ["potential", "avoidance", "sensing", "transport", "targets"]
 ARROWS = 22  # flow arrows along the longer side of the domain
 
 Progress = Callable[[str, int, "int | None"], None]  # (what, done, total)
-
-
-def read_csv(path: Path) -> dict[str, np.ndarray]:
-    """A numeric CSV file with a header as columns; a half-written last line (a running case) is
-    skipped. Raises CaseFileError naming the file if it cannot be read."""
-    try:
-        lines = path.read_text().splitlines()
-    except OSError as exc:
-        raise CaseFileError(f"{path}: cannot be read ({exc.strerror})") from None
-    if not lines:
-        raise CaseFileError(f"{path}: empty file (no header)")
-    names = [n.strip() for n in lines[0].split(",")]
-    rows = lines[1:]
-    if rows and rows[-1].count(",") != len(names) - 1:
-        rows = rows[:-1]  # being written
-    if any(r.count(",") != len(names) - 1 for r in rows):
-        raise CaseFileError(f"{path}: rows do not match the header ({', '.join(names)})")
-    try:
-        data = np.loadtxt(rows, delimiter=",", ndmin=2) if rows else np.zeros((0, len(names)))
-    except ValueError as exc:
-        raise CaseFileError(f"{path}: not a numeric table ({exc})") from None
-    return {n: data[:, i] for i, n in enumerate(names)}
 
 
 @dataclass
@@ -138,17 +115,7 @@ class Run:
     @cached_property
     def times(self) -> list[float]:
         """The written times (s), increasing: 0 (m0) and every complete time directory."""
-        out = []
-        for d in self.path.iterdir():
-            try:
-                t = float(d.name)
-            except ValueError:
-                continue
-            if not d.is_dir() or not math.isfinite(t) or t < 0 or not (d / "m").is_file():
-                continue
-            if t == 0 or ((d / "uniform/state.json").is_file() and (d / "uniform/state.npz").is_file()):
-                out.append(t)
-        return sorted(out)
+        return [t for t, _ in written_times(self.path)]
 
     def select_time(self, t: float | None) -> float:
         """The written time to draw: `t` (s) if a time directory has it, else the latest one."""
