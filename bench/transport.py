@@ -40,11 +40,12 @@ print(peak, tr.nbytes() / 2**20)
 """
 
 
-def _kernel_times(case: Path, runs: int, snapshots: slice = slice(None)) -> tuple[list[float], Transport]:
+def _kernel_times(case: Path, runs: int, snapshots: slice = slice(None), scheme: str = "linear",
+                  substeps: int | None = None) -> tuple[list[float], Transport]:
     c = Case(case)
     flux, times = c.fluxes()[0][snapshots], c.flow_times()[snapshots]
     dt = c.settings["control"]["dt"]
-    tr = Transport(c.mesh, flux, times, c.D, substeps=c.settings["transport"]["substeps"])
+    tr = Transport(c.mesh, flux, times, c.D, substeps=substeps, scheme=scheme)
     m = c.m0
     t = float(times[0]) + 0.5 * (float(times[-1]) - float(times[0])) if len(times) > 1 else 0.0
     for k in range(3):  # compile (cached after the first run) and warm up
@@ -67,7 +68,7 @@ def _foam_round_trip(case: Path, work: Path, runs: int) -> list[float]:
     openfoam.prepare_scalar_transport(run_case, c.m0, Case(case).fluxes()[0][0])
     write_dict(run_case / "system/controlDict", "controlDict", {
         "application": "scalarTransportFoam", "startFrom": "startTime", "startTime": 0, "stopAt": "endTime",
-        "endTime": dt, "deltaT": dt / c.settings["transport"]["substeps"], "writeControl": "runTime",
+        "endTime": dt, "deltaT": dt / (c.settings["transport"]["substeps"] or 10), "writeControl": "runTime",
         "writeInterval": dt, "writeFormat": "binary", "writePrecision": 17, "timeFormat": "general",
         "timePrecision": 8, "runTimeModifiable": False}, location="system")
     m = c.m0
@@ -101,11 +102,21 @@ def bench_transport(repeat: int, work: Path) -> list[dict]:
     n0 = tr.n_cells
     per_cell = statistics.median(k61) / (n0 * tr.last_substeps)
     rss, own = _memory(base)
-    rows.append({"name": f"transport kernel: one control period (10 substeps), unije, {n0} cells, {tr.kernel} "
+    rows.append({"name": f"transport kernel (linear): one control period (10 substeps), unije, {n0} cells, {tr.kernel} "
                          f"kernel; {1e9 * per_cell:.1f} ns per cell and substep; peak memory {rss:.0f} MB "
                          f"(target {TARGET_MEMORY_MB:.0f}; kernel arrays {own:.0f} MB)",
                  "seconds": k61, "target_s": TARGET_PERIOD_S, "cells": n0, "ns_per_cell_substep": 1e9 * per_cell,
                  "memory_mb": rss, "kernel_mb": own, "memory_ok": rss <= TARGET_MEMORY_MB})
+    # the default scheme: weno5 with as many substeps as its Courant limit needs, and at the paper's 10
+    w_auto, trw = _kernel_times(base, runs, scheme="weno5")
+    rows.append({"name": f"transport kernel (weno5, the default): one control period ({trw.last_substeps} substep(s) "
+                         f"by its Courant limit), unije, {n0} cells",
+                 "seconds": w_auto, "target_s": TARGET_PERIOD_S, "cells": n0, "substeps": trw.last_substeps})
+    w10, trw = _kernel_times(base, runs, scheme="weno5", substeps=10)
+    pw = statistics.median(w10) / (n0 * trw.last_substeps)
+    rows.append({"name": f"transport kernel (weno5): one control period at 10 substeps; {1e9 * pw:.1f} ns per cell "
+                         f"and substep ({pw / per_cell:.2f}x linear's)",
+                 "seconds": w10, "target_s": None, "cells": n0, "ns_per_cell_substep": 1e9 * pw})
     if openfoam.available():
         foam = _foam_round_trip(base, work, max(3, repeat))
         speedup = statistics.median(foam) / statistics.median(k61)

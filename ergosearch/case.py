@@ -165,7 +165,7 @@ def boundary_u(mesh: FvMesh) -> dict[str, dict]:
 
 def write_system(root: Path, s: dict) -> None:
     """Write system/controlDict, fvSchemes and fvSolution for the set-up s (scalarTransportFoam, as the paper)."""
-    dt = s["control"]["dt"] / s["transport"]["substeps"]
+    dt = s["control"]["dt"] / (s["transport"]["substeps"] or 10)
     write_dict(root / "system/controlDict", "controlDict", {
         "application": "scalarTransportFoam",
         "startFrom": "latestTime",

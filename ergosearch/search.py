@@ -89,7 +89,8 @@ class Search:
         # DT of the case (constant/transportProperties), unless this run's --set changes the set-up's D
         self.D = run_diffusion(case.settings, case.D, s)
         run_flux = flux if scale == 1.0 else flux * scale  # no copy of the flux history unless scaled
-        self.transport = Transport(mesh, run_flux, times, self.D, s["transport"]["substeps"]) if self.dynamic else None
+        self.transport = Transport(mesh, run_flux, times, self.D, s["transport"]["substeps"],
+                                   scheme=s["transport"]["scheme"]) if self.dynamic else None
         del run_flux
         self.potential = Potential(case.fem, float(ctl["alpha"]), cell_xy, self.areas, ctl["projection"])
         self.sensor = dict(ag["sensor"])

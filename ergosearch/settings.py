@@ -101,8 +101,13 @@ SCHEMA: dict[str, Any] = {
                   "null: from drift_error.", None, "m^2/s", min=0, nullable=True),
         "drift_error": Key("any", None, "Used when D is null: {e: drift error per axis (m), t: after this time (s)}; "
                            "DT = e^2 / (2 t). Neither: D = 0.", nullable=True),
-        "substeps": Key("int", 10, "Transport substeps per control period (more are taken where stability needs them).",
-                        min=1, max=10000),
+        "substeps": Key("int", None, "Transport substeps per control period, at least (more are taken where stability "
+                        "needs them); null: the scheme's own, 10 for linear (the paper's) and 1 for weno5.",
+                        min=1, max=10000, nullable=True),
+        "scheme": Key("str", "auto", "Advection scheme of m: 'weno5' (fifth-order WENO-Z, SSP-RK3, positive; needs a "
+                      "lattice of square cells, as the templates'), 'linear' (limited linear upwind, Heun: OpenFOAM's "
+                      "linearUpwind, any polyMesh), 'auto' (weno5 where the mesh allows it, else linear).",
+                      choices=("auto", "weno5", "linear")),
     },
     "targets": {
         "count": Key("int", 1000, "Number of simulated targets.", min=0, max=10_000_000),

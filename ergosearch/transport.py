@@ -51,9 +51,11 @@ from numba import njit, prange
 
 from .flow import imbalance, open_faces, wall_faces
 from .fvmesh import FvMesh
+from .weno import WenoLattice
 
 __all__ = ["Transport", "MassBudget", "sense", "CFL_LIMIT", "DIVERGENCE_TOLERANCE"]
 
+WENO_COURANT = 0.8          # Courant number (sum of outflow) of a weno5 substep; its linear limit is about 1.4
 CFL_LIMIT = 0.99             # fraction of the proven stability bound that a substep may use
 DIVERGENCE_TOLERANCE = 1e-9  # largest cell imbalance of the fluxes, relative to the largest face flux
 NONORTH_TOLERANCE = 1e-6     # |Sf - c_f d| / |Sf| above which a mesh gets the non-orthogonal correction
@@ -126,8 +128,11 @@ def _checked_field(x: np.ndarray, n: int, name: str) -> np.ndarray:
 
 class Transport:
     """Transport of m on `mesh` by face fluxes `fluxes` (S, F) m^3/s at snapshot `times` (S,) s
-    (or one steady flux (F,)), with diffusion `D` m^2/s and at least `substeps` Heun substeps per
-    control period (more where the stability bound needs them). `kernel`: "auto" (the lattice
+    (or one steady flux (F,)), with diffusion `D` m^2/s and at least `substeps` substeps per control
+    period (more where the stability bound needs them; None: 10 for scheme "linear", as the paper, and
+    1 for "weno5"). `scheme`: "linear" (limited linear upwind + Heun, the scheme of OpenFOAM's
+    linearUpwind, any polyMesh), "weno5" (`weno.WenoLattice`: fifth-order WENO-Z + SSP-RK3, lattices
+    only) or "auto" (weno5 where the mesh is a lattice). `kernel`: "auto" (the lattice
     kernel where the mesh allows it), "generic" or "lattice". `threads`: numba threads to use
     (default: all of them from PARALLEL_MIN_CELLS cells on, else 1); results do not depend on it.
 
@@ -137,20 +142,22 @@ class Transport:
     """
 
     def __init__(self, mesh: FvMesh, fluxes: np.ndarray, times: np.ndarray | None = None, D: float = 0.0,
-                 substeps: int = 10, kernel: str = "auto", threads: int | None = None):
+                 substeps: int | None = None, kernel: str = "auto", threads: int | None = None,
+                 scheme: str = "linear"):
         if not (np.isfinite(D) and D >= 0):
             raise ValueError(f"diffusion D must be finite and >= 0 m^2/s, got {D}")
-        if int(substeps) != substeps or substeps < 1:
-            raise ValueError(f"substeps must be an integer >= 1, got {substeps}")
+        if substeps is not None and (int(substeps) != substeps or substeps < 1):
+            raise ValueError(f"substeps must be an integer >= 1 (or None: the scheme's own), got {substeps}")
         if kernel not in ("auto", "generic", "lattice"):
             raise ValueError(f"kernel must be 'auto', 'generic' or 'lattice', got {kernel!r}")
+        if scheme not in ("auto", "linear", "weno5"):
+            raise ValueError(f"scheme must be 'auto', 'linear' or 'weno5', got {scheme!r}")
         fl = np.asarray(fluxes, dtype=float)
         fl = fl[None] if fl.ndim == 1 else fl
         t = np.zeros(1) if times is None else np.atleast_1d(np.asarray(times, dtype=float))
         self.mesh = mesh
         self.threads = threads
         self.D = float(D)
-        self.substeps = int(substeps)
         self.n_cells = mesh.n_cells
         self.thickness = mesh.thickness
         self.areas = mesh.cell_areas
@@ -161,8 +168,26 @@ class Transport:
         if kernel == "lattice" and lat is None:
             raise ValueError("the mesh is not a lattice of equal axis-aligned square cells: use kernel='generic'")
         self.kernel = "lattice" if lat is not None else "generic"
+        if scheme == "weno5" and lat is None:
+            raise ValueError("the weno5 scheme needs a lattice of equal axis-aligned square cells: use scheme "
+                             "'linear' (or 'auto')")
+        self.scheme = "weno5" if scheme in ("weno5", "auto") and lat is not None else "linear"
+        # at least this many substeps per control period: the paper's 10 for linear upwind; weno5 (third
+        # order in time, little error per step) takes only what its Courant limit needs
+        self.substeps = int(substeps) if substeps is not None else (10 if self.scheme == "linear" else 1)
+        if self.scheme == "weno5":
+            self._rates = self._rates_weno
+        self._weno = None
         nc, ng = self.n_cells, self._n_ghost
-        if lat is not None:
+        if self.scheme == "weno5":
+            self._weno = WenoLattice(lat["cell"], lat["P"], lat["flags"], lat["flux"], lat["oq"], lat["oslot"],
+                                     lat["osign"], self._inv_v, lat["dz"])
+            lat.clear()
+            self._lat = lat
+            for name in ("_flux", "_bflux", "_ga", "_r", "_ro", "_c", "_nb", "_sign", "_k", "_w", "_order",
+                         "_entry_out", "_entry_cell", "_off"):
+                setattr(self, name, None)
+        elif lat is not None:
             for name in ("frow", "facecell", "sgn"):
                 del lat[name]  # only needed to fill lat["flux"]
             self._lat = lat
@@ -294,6 +319,9 @@ class Transport:
         pairs = [(k, k + 1) for k in range(len(outs) - 1)] or [(0, 0)]
         self._rates = np.array([float(np.max(2 * np.maximum(outs[a], outs[b]) * self._inv_v + diff)) / budget
                                 for a, b in pairs])
+        # weno5 with SSP-RK3: Courant number sum(outflux) h / V (+ the diffusion number) up to WENO_COURANT
+        self._rates_weno = np.array([float(np.max(np.maximum(outs[a], outs[b]) * self._inv_v + diff)) / WENO_COURANT
+                                     for a, b in pairs])
 
     # -- stepping ----------------------------------------------------------------------------
     def _interval(self, t: float) -> int:
@@ -330,6 +358,9 @@ class Transport:
             numba.set_num_threads(before)
 
     def _advance(self, m: np.ndarray, t: float, h: float, n: int) -> tuple[np.ndarray, float]:
+        if self._weno is not None:
+            mm, outflow = self._weno.advance(m, float(t), h, n, self.times, self.D, self._tiny)
+            return mm, outflow / self.thickness
         if self.kernel == "lattice":
             L = self._lat
             mm = self._lat_m
@@ -358,6 +389,8 @@ class Transport:
     def nbytes(self) -> int:
         """Memory held by the kernel's own arrays, bytes."""
         arrays = [v for v in vars(self).values() if isinstance(v, np.ndarray)]
+        if self._weno is not None:
+            return sum(a.nbytes for a in arrays) + self._weno.nbytes()
         if self.kernel == "lattice":
             arrays += [v for v in self._lat.values() if isinstance(v, np.ndarray)]
         return sum(a.nbytes for a in arrays)

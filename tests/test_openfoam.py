@@ -27,7 +27,7 @@ def test_checkmesh_accepts_the_template(template, request, openfoam):
 
 def _set_times(case, end, write):
     c = Case(case)
-    d = c.settings["control"]["dt"] / c.settings["transport"]["substeps"]
+    d = c.settings["control"]["dt"] / (c.settings["transport"]["substeps"] or 10)
     write_dict(case / "system/controlDict", "controlDict", {
         "application": "scalarTransportFoam", "startFrom": "startTime", "startTime": 0, "stopAt": "endTime",
         "endTime": end, "deltaT": d, "writeControl": "timeStep", "writeInterval": write,

@@ -19,7 +19,7 @@ def test_templates_are_valid_and_explicit(name):
 def test_defaults_fill_missing_keys():
     s = validate({"agents": {"count": 4}})
     assert s["agents"]["count"] == 4 and s["agents"]["speed"] == 0.015
-    assert s["control"]["dt"] == 0.2 and s["transport"]["substeps"] == 10
+    assert s["control"]["dt"] == 0.2 and s["transport"]["substeps"] is None and s["transport"]["scheme"] == "auto"
 
 
 @pytest.mark.parametrize("data, message", [
