@@ -31,6 +31,7 @@ from .output import (AGENTS, METRICS, TIMING, CsvLog, TimeState, clear_after, la
 from .potential import Potential
 from .sensing import Sensing, apply_sink, point_exposure
 from .targets import FlowSampler, Targets
+from .particles import Particles
 from .transport import MassBudget, Transport
 
 __all__ = ["Search", "RunSummary", "effective_settings"]
@@ -89,13 +90,16 @@ class Search:
         # DT of the case (constant/transportProperties), unless this run's --set changes the set-up's D
         self.D = run_diffusion(case.settings, case.D, s)
         run_flux = flux if scale == 1.0 else flux * scale  # no copy of the flux history unless scaled
+        lagrangian = self.dynamic and s["transport"]["scheme"] == "particles"
         self.transport = Transport(mesh, run_flux, times, self.D, s["transport"]["substeps"],
-                                   scheme=s["transport"]["scheme"]) if self.dynamic else None
+                                   scheme=s["transport"]["scheme"]) if self.dynamic and not lagrangian else None
         del run_flux
         self.potential = Potential(case.fem, float(ctl["alpha"]), cell_xy, self.areas, ctl["projection"])
         self.sensor = dict(ag["sensor"])
         self.sensing = Sensing(cell_xy, self.sensor)
         self.sampler = FlowSampler(mesh, flux, times, scale=scale)
+        self.particles = Particles(mesh, self.sampler, self.D, int(s["transport"]["particles_per_cell"]),
+                                   open_sea=not self.domain.outer_is_wall) if lagrangian else None
         self.v = float(ag["speed"])
         self.omega_max = self.v / float(ag["min_turn_radius"])
         self.avoid = Avoidance(self.domain.water, float(ag["min_turn_radius"]), float(ag["clearance"]), self.v, self.dt)
@@ -137,6 +141,12 @@ class Search:
         self.m = self.case.m0.copy()
         self.budget = MassBudget(initial=float(np.dot(self.m, self.areas)))
         self.rng = np.random.default_rng(int(s["targets"]["seed"]))
+        # the particles' Brownian steps draw from their own stream: the targets' draws stay those of
+        # the grid schemes' runs
+        self.prng = np.random.default_rng([int(s["targets"]["seed"]), 1])
+        if self.particles is not None:
+            self.particles.seed(self.m)
+            self.m = self.particles.field()
         outer = None if self.domain.outer_is_wall else self.domain.outer
         if s["targets"]["source"] == "opendrift":
             xy = self.case.target_positions(self.n_targets, self.rng)
@@ -212,8 +222,12 @@ class Search:
                             "homing": self.homing.tolist(), "late": self.late},
                 "budget": {"initial": self.budget.initial, "detected": self.budget.detected,
                            "outflow": self.budget.outflow, "remaining": self.budget.remaining},
-                "rng": self.rng.bit_generator.state, "method": self.s["control"]["method"]}
+                "rng": self.rng.bit_generator.state, "prng": self.prng.bit_generator.state,
+                "method": self.s["control"]["method"]}
         arrays = {"xy": tg.xy, "status": tg.status, "t_detect": tg.t_detect, "agent": tg.agent}
+        if self.particles is not None:
+            p = self.particles
+            arrays.update({"particle_xy": p.xy, "particle_w": p.w, "particle_alive": p.alive})
         return TimeState(time=self.t, step=self.k, m=self.m, meta=meta, arrays=arrays)
 
     def _restore(self, st: TimeState) -> None:
@@ -225,6 +239,15 @@ class Search:
                                  remaining=b["remaining"])
         self.rng = np.random.default_rng()
         self.rng.bit_generator.state = st.meta["rng"]
+        self.prng = np.random.default_rng()
+        if "prng" in st.meta:
+            self.prng.bit_generator.state = st.meta["prng"]
+        if self.particles is not None:
+            z = st.arrays
+            if "particle_xy" not in z:
+                raise ValueError(f"time {st.time:g}: the state has no particles (written by a grid scheme's run): "
+                                 "run with --restart")
+            self.particles.restore(z["particle_xy"], z["particle_w"], z["particle_alive"])
         outer = None if self.domain.outer_is_wall else self.domain.outer
         z = st.arrays
         self.targets = Targets(z["xy"].copy(), z["status"].copy(), z["t_detect"].copy(), z["agent"].copy(),
@@ -268,9 +291,12 @@ class Search:
         if len(air):
             w = self.omega[air]
             v = np.full(len(air), self.v)
-            idx, val = self.sensing.exposure(x, y, th, w, v, dt)
-            removed = apply_sink(self.m, idx, val)
-            detected = float(np.dot(removed, self.areas[idx]))
+            if self.particles is not None:
+                detected = self.particles.sense(self.sensor, x, y, th, w, v, dt)
+            else:
+                idx, val = self.sensing.exposure(x, y, th, w, v, dt)
+                removed = apply_sink(self.m, idx, val)
+                detected = float(np.dot(removed, self.areas[idx]))
             exposure = np.zeros((self.n_agents, len(self.targets)))
             exposure[air] = point_exposure(self.sensor, self.targets.xy, x, y, th, w, v, dt)
             self.targets.detect(exposure, self.rng, t + dt)
@@ -278,12 +304,16 @@ class Search:
         outflow = 0.0
         if self.transport is not None:
             self.m, outflow = self.transport.step(self.m, t, dt)
+        elif self.particles is not None:
+            outflow = self.particles.advect(t, dt, self.prng)
+            self.m = self.particles.field()
         c4 = _time.perf_counter()
         self.targets.advect(self.sampler, t, dt, self.rng, self.sigma)
         if len(air):
             self.x[air], self.y[air], self.theta[air] = advance(x, y, th, self.omega[air], self.v, dt)
         c5 = _time.perf_counter()
-        self.budget.add(detected=detected, outflow=outflow, remaining=float(np.dot(self.m, self.areas)))
+        remaining = self.particles.mass() if self.particles is not None else float(np.dot(self.m, self.areas))
+        self.budget.add(detected=detected, outflow=outflow, remaining=remaining)
         self.k += 1
         self.t = self.k * dt
         if self.k < self.n_steps:

@@ -104,10 +104,14 @@ SCHEMA: dict[str, Any] = {
         "substeps": Key("int", None, "Transport substeps per control period, at least (more are taken where stability "
                         "needs them); null: the scheme's own, 10 for linear (the paper's) and 1 for weno5.",
                         min=1, max=10000, nullable=True),
-        "scheme": Key("str", "auto", "Advection scheme of m: 'weno5' (fifth-order WENO-Z, SSP-RK3, positive; needs a "
-                      "lattice of square cells, as the templates'), 'linear' (limited linear upwind, Heun: OpenFOAM's "
-                      "linearUpwind, any polyMesh), 'auto' (weno5 where the mesh allows it, else linear).",
-                      choices=("auto", "weno5", "linear")),
+        "scheme": Key("str", "auto", "Transport scheme of m: 'weno5' (finite volumes, fifth-order WENO-Z, SSP-RK3, "
+                      "positive; needs a lattice of square cells, as the templates'), 'linear' (finite volumes, limited "
+                      "linear upwind, Heun: OpenFOAM's linearUpwind, any polyMesh), 'particles' (weighted particles "
+                      "along the flow, the method of characteristics: no numerical diffusion; lattices), 'auto' (weno5 "
+                      "where the mesh allows it, else linear).",
+                      choices=("auto", "weno5", "linear", "particles")),
+        "particles_per_cell": Key("int", 4, "particles: particles per cell of m0 > 0 (a square number: k x k per cell).",
+                                  min=1, max=10000),
     },
     "targets": {
         "count": Key("int", 1000, "Number of simulated targets.", min=0, max=10_000_000),

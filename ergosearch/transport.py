@@ -4,7 +4,13 @@
 face fluxes F (m^3/s, owner -> neighbour; out of the domain on boundary faces) of a
 divergence-free flow, interpolated linearly in time between flow snapshots (clamped outside).
 
-Discretisation (cell-centred and conservative: each face's flux is computed bit for bit the same
+Two advection schemes (`scheme`): "linear", below, the scheme of OpenFOAM's linearUpwind (the
+paper's) on any polyMesh; and "weno5" (ergosearch/weno.py, the default of a run on lattices):
+fifth-order WENO-Z with SSP-RK3, positive and conservative, which carries m round a vortex for many
+turns without the smearing and phase error of any second-order scheme. Both share the boundaries,
+the diffusion and the mass budget below.
+
+Discretisation of "linear" (cell-centred and conservative: each face's flux is computed bit for bit the same
 by its two cells, with opposite signs, so that what one cell loses the other gains):
 
 - Advection: limited linear upwind (MUSCL). The upwind cell's Gauss-linear gradient (the one
@@ -51,7 +57,7 @@ from numba import njit, prange
 
 from .flow import imbalance, open_faces, wall_faces
 from .fvmesh import FvMesh
-from .weno import WenoLattice
+from .weno import WenoLattice, _weights_at
 
 __all__ = ["Transport", "MassBudget", "sense", "CFL_LIMIT", "DIVERGENCE_TOLERANCE"]
 
@@ -469,18 +475,6 @@ def _min_or_nan(a):
         if v < lo:
             lo = v
     return lo
-
-
-@njit(cache=True)
-def _weights_at(times, t):
-    """Snapshot pair (k0, k1) and weight a of k1 at time t: linear in time, clamped outside."""
-    s = len(times)
-    if s == 1 or t <= times[0]:
-        return 0, 0, 0.0
-    if t >= times[s - 1]:
-        return s - 1, s - 1, 0.0
-    k = np.searchsorted(times, t, side="right") - 1
-    return k, k + 1, (t - times[k]) / (times[k + 1] - times[k])
 
 
 # generic kernel ---------------------------------------------------------------------------------

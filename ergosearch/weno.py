@@ -252,6 +252,7 @@ def _open_outflow(G, theta, oc, orow, oslot, osign):
 
 @njit(cache=True)
 def _weights_at(times, t):
+    """Snapshot pair (k0, k1) and weight a of k1 at time t: linear in time, clamped outside."""
     s = len(times)
     if s == 1 or t <= times[0]:
         return 0, 0, 0.0

@@ -21,9 +21,11 @@ def _metrics(case: Path) -> np.ndarray:
     return np.genfromtxt(case / "postProcessing/metrics.csv", delimiter=",", names=True)
 
 
-@pytest.fixture(scope="module")
-def small_case(tmp_path_factory) -> Path:
-    return build_case("cavity", tmp_path_factory.mktemp("search") / "c", SMALL).path
+@pytest.fixture(scope="module", params=["auto", "particles"])
+def small_case(tmp_path_factory, request) -> Path:
+    """A small cavity case, with the grid scheme (weno5) and with the particles."""
+    return build_case("cavity", tmp_path_factory.mktemp("search") / "c",
+                      [*SMALL, f"transport.scheme={request.param}"]).path
 
 
 def test_a_run_writes_its_outputs_and_keeps_the_budget(small_case):
