@@ -47,7 +47,7 @@ bench: $(STAMP) openfoam
 
 ## sweep: the lambda sweep of the cavity on Dask (12 lambdas x dynamic/static, T = 900 s), CSV + figure + checks in $(SWEEP_ROOT)
 SWEEP_ROOT ?= cases/sweep
-SWEEP_ARGS ?=
+SWEEP_ARGS ?= --set transport.scheme=particles  # m as particles: no numerical diffusion round the vortex at small lambda
 sweep: $(STAMP)
 	$(PY) -m ergosearch.sweep --root $(SWEEP_ROOT) $(SWEEP_ARGS)
 

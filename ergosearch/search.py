@@ -4,7 +4,10 @@ Each control step of dt seconds, from the state at t:
   1. the HEDAC potential u of the current m (FEM, factorised once) and its gradient at the agents;
   2. the turn rates toward grad u, approved or changed by the collision avoidance;
   3. sensing along the arcs flown during [t, t + dt]: the exact sink on m, detection draws of the targets;
-  4. transport of m over dt (method 'dynamic'; 'static' keeps m where it is);
+  4. transport of m over dt (method 'dynamic'; 'static' keeps m where it is): by the finite-volume
+     kernel (transport.scheme weno5 or linear), or, with transport.scheme particles, m is held as
+     weighted particles (particles.py) that are sensed at their own positions in step 3 and moved
+     along the flow here, and the cell field is theirs;
   5. the targets drift in the (true) flow, with their Brownian error; the agents fly their arcs.
 The state is written into the case as it goes (see output.py) and a run resumes from the latest
 complete time directory with the same result as an uninterrupted run.

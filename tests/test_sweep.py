@@ -15,7 +15,8 @@ from ergosearch import sweep as sw
 from ergosearch.case import Case
 from ergosearch.search import Search
 
-SMALL = ["mesh.fvm_cell_size=0.02", "mesh.fem_size=0.04", "targets.count=100"]
+SMALL = ["mesh.fvm_cell_size=0.02", "mesh.fem_size=0.04", "targets.count=100",
+         "transport.scheme=particles"]  # as `make sweep`
 LAMBDAS = (1.0, 50.0, 1000.0)
 T = 30.0
 NAMES = sorted(f"lam{n}-{m}" for n in ("0001", "0050", "1000") for m in ("dynamic", "static"))
