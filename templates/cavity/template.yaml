@@ -17,7 +17,7 @@ flow:
   scale: 1.0
 transport:
   D: null                           # no drift uncertainty in scenario 1 (null: from drift_error, else 0)
-  substeps: 10
+  substeps: null                    # the scheme's own: weno5 as its Courant limit needs, linear 10 (the paper's dt/10)
 targets:
   count: 1000
   seed: 1

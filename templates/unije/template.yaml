@@ -23,7 +23,7 @@ flow:
 transport:
   drift_error: {e: 330.0, t: 10800.0}   # 330 m after 3 h: D = e^2 / (2 t) = 5.04 m^2/s
   D: null
-  substeps: 10
+  substeps: null                    # the scheme's own: weno5 as its Courant limit needs, linear 10 (the paper's dt/10)
 targets:
   count: 1000
   seed: 1
