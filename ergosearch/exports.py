@@ -223,7 +223,7 @@ def write_m_netcdf(case_path: str | Path, out: str | Path | None = None, spacing
             "title": f"{s['name']}: remaining probability of undetected target presence",
             "history": f"{now}: written by ergosearch {__version__} from the case {c.path.name}",
             "source": f"ergosearch {__version__}: ergodic (HEDAC) UAV search over an advected, diffused "
-                      "probability field (finite-volume transport on the case's mesh)",
+                      f"probability field (transport.scheme {s['transport']['scheme']} on the case's mesh)",
             "references": "Lanca, Jakac, Calinon, Ivic: Ergodic exploration of dynamic distribution",
             "case_crs": crs_name,
         },
