@@ -39,6 +39,7 @@ class Particles:
         grid = infer_grid(mesh)
         if grid is None or sampler.kind != "grid":
             raise ValueError("the particles scheme needs a lattice of equal axis-aligned square cells")
+        self.field_grid, (x0, y0, h, nx, ny) = sampler.grid_field  # the same lattice as grid
         k = int(round(np.sqrt(per_cell)))
         if k * k != per_cell or k < 1:
             raise ValueError(f"transport.particles_per_cell must be a square number (1, 4, 9, ...), got {per_cell}")
@@ -46,8 +47,7 @@ class Particles:
         self.D = float(D)
         self.open = bool(open_sea)
         self.sampler = sampler
-        self.x0, self.y0, self.h = float(grid["x0"]), float(grid["y0"]), float(grid["h"])
-        self.nx, self.ny = int(grid["nx"]), int(grid["ny"])
+        self.x0, self.y0, self.h, self.nx, self.ny = float(x0), float(y0), float(h), int(nx), int(ny)
         self.n_cells = mesh.n_cells
         self.areas = mesh.cell_areas
         self.cell_at = np.full(self.nx * self.ny, -1, dtype=np.int64)
@@ -105,15 +105,14 @@ class Particles:
     def advect(self, t: float, dt: float, rng: np.random.Generator | None) -> float:
         """Move the live particles from t to t + dt s; return the probability that left through the open sea."""
         s = self.sampler
-        x0, y0, h, nx, ny = s._grid
-        kk = [s._time_weights(tt) for tt in (t, t + 0.5 * dt, t + dt)]
+        kk = [s.time_weights(tt) for tt in (t, t + 0.5 * dt, t + dt)]
         k0 = np.array([a for a, _, _ in kk], dtype=np.int64)
         k1 = np.array([b for _, b, _ in kk], dtype=np.int64)
         wt = np.array([c for _, _, c in kk])
         sigma = float(np.sqrt(2.0 * self.D * dt)) if self.D > 0 else 0.0
         noise = rng.standard_normal(self.xy.shape) * sigma if sigma > 0 else np.zeros((1, 2))
-        gone = _advect(self.xy, self.w, self.alive, s._field, k0, k1, wt, float(dt), s.scale, float(x0), float(y0),
-                       float(h), int(nx), int(ny), self.cell_at, self.open, noise, sigma > 0)
+        gone = _advect(self.xy, self.w, self.alive, self.field_grid, k0, k1, wt, float(dt), s.scale, self.x0, self.y0,
+                       self.h, self.nx, self.ny, self.cell_at, self.open, noise, sigma > 0)
         return float(gone)
 
 

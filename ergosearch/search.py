@@ -245,14 +245,13 @@ class Search:
         self.prng = np.random.default_rng()
         if "prng" in st.meta:
             self.prng.bit_generator.state = st.meta["prng"]
+        z = st.arrays
         if self.particles is not None:
-            z = st.arrays
             if "particle_xy" not in z:
                 raise ValueError(f"time {st.time:g}: the state has no particles (written by a grid scheme's run): "
                                  "run with --restart")
             self.particles.restore(z["particle_xy"], z["particle_w"], z["particle_alive"])
         outer = None if self.domain.outer_is_wall else self.domain.outer
-        z = st.arrays
         self.targets = Targets(z["xy"].copy(), z["status"].copy(), z["t_detect"].copy(), z["agent"].copy(),
                                self.domain.water, outer)
         ms = st.meta["mission"]

@@ -156,7 +156,8 @@ class FlowSampler:
         self._hull = tri.points[tri.convex_hull]  # hull edges (E, 2, 2), to tell 'beyond the hull'
         self._u = uc
 
-    def _time_weights(self, t: float) -> tuple[int, int, float]:
+    def time_weights(self, t: float) -> tuple[int, int, float]:
+        """Snapshot pair (k0, k1) and the weight of k1 at time t s: linear, clamped outside."""
         ts = self.times
         if len(ts) == 1 or t <= ts[0]:
             return 0, 0, 0.0
@@ -164,6 +165,14 @@ class FlowSampler:
             return len(ts) - 1, len(ts) - 1, 0.0
         k = int(np.searchsorted(ts, t, side="right")) - 1
         return k, k + 1, float((t - ts[k]) / (ts[k + 1] - ts[k]))
+
+    @property
+    def grid_field(self) -> tuple[np.ndarray, tuple[float, float, float, int, int]]:
+        """On a structured grid: the velocities u + i v (S, (ny + 2) (nx + 2)) m/s (without `scale`)
+        on the grid padded by one cell, and (x0, y0, h, nx, ny) (m, m, m, cells, cells)."""
+        if self.kind != "grid":
+            raise ValueError("FlowSampler: not a structured grid")
+        return self._field, self._grid
 
     def velocity(self, xy: np.ndarray, t: float) -> np.ndarray:
         """Velocity (N,2) m/s at points (N,2) m at time t s (times `scale`)."""
@@ -173,7 +182,7 @@ class FlowSampler:
 
     def velocity_c(self, z: np.ndarray, t: float) -> np.ndarray:
         """Velocity u + i v (N,) m/s at points x + i y (N,) m at time t s (times `scale`)."""
-        k0, k1, w = self._time_weights(float(t))
+        k0, k1, w = self.time_weights(float(t))
         out = self._bilinear(z, k0, k1, w) if self.kind == "grid" else self._barycentric(z, k0, k1, w)
         return out * self.scale if self.scale != 1.0 else out
 

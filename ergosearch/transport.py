@@ -188,18 +188,13 @@ class Transport:
         if self.scheme == "weno5":
             self._weno = WenoLattice(lat["cell"], lat["P"], lat["flags"], lat["flux"], lat["oq"], lat["oslot"],
                                      lat["osign"], self._inv_v, lat["dz"])
-            lat.clear()
-            self._lat = lat
-            for name in ("_flux", "_bflux", "_ga", "_r", "_ro", "_c", "_nb", "_sign", "_k", "_w", "_order",
-                         "_entry_out", "_entry_cell", "_off"):
-                setattr(self, name, None)
+            self._lat = None
+            self._drop_generic()
         elif lat is not None:
             for name in ("frow", "facecell", "sgn"):
                 del lat[name]  # only needed to fill lat["flux"]
             self._lat = lat
-            for name in ("_flux", "_bflux", "_ga", "_r", "_ro", "_c", "_nb", "_sign", "_k", "_w", "_order",
-                         "_entry_out", "_entry_cell", "_off"):
-                setattr(self, name, None)  # the generic kernel's arrays are not needed
+            self._drop_generic()
             self._lat_m = np.zeros((2, lat["size"]))   # the field and the first Heun stage on the grid
             self._lat_g = np.zeros((2, lat["size"]))   # limited gradients
             self._lat_z = np.zeros(lat["size"], dtype=np.uint8)  # open faces taking inflow this stage (bits)
@@ -212,6 +207,12 @@ class Transport:
         self.last_substeps = 0
 
     # -- set-up ------------------------------------------------------------------------------
+    def _drop_generic(self) -> None:
+        """Let go of the generic kernel's arrays (a lattice kernel runs instead)."""
+        for name in ("_flux", "_bflux", "_ga", "_r", "_ro", "_c", "_nb", "_sign", "_k", "_w", "_order",
+                     "_entry_out", "_entry_cell", "_off"):
+            setattr(self, name, None)
+
     def _init_entries(self, mesh: FvMesh) -> None:
         ni, nc = mesh.n_internal, mesh.n_cells
         empty = mesh.empty_mask()

@@ -40,7 +40,8 @@ class WenoLattice:
     offset: the loops are over contiguous memory and vectorise.
 
     Wall and open-sea values beyond the end of a grid line's run of connected cells are held as
-    differences to the grid (a cell can lie beyond the end of the runs on both of its sides)."""
+    differences to the grid (a cell can lie beyond the end of the runs on both of its sides),
+    refilled before every stage; elsewhere the differences stay 0."""
 
     def __init__(self, q: np.ndarray, P: int, flags: np.ndarray, flux_grid: np.ndarray, oq: np.ndarray,
                  oslot: np.ndarray, osign: np.ndarray, inv_v: np.ndarray, dz: float):
@@ -291,12 +292,4 @@ def _advance(g, diff, G, theta, t, ht, nsub, times, flux, fl, water, inv_v, R, d
                 _update(m, src, dst, GX, GY, theta, ht, inv_v, water, R, c0, c1, tiny, lo, hi)
             else:
                 _update_unlimited(m, src, dst, GX, GY, ht, inv_v, water, R, c0, c1, tiny, lo, hi)
-            for k in range(len(d0)):     # the ghosts' differences go back to 0 (they are read as offsets)
-                diff[0, d0[k]] = 0.0
-            for k in range(len(d1)):
-                diff[1, d1[k]] = 0.0
-            for k in range(len(d2)):
-                diff[2, d2[k]] = 0.0
-            for k in range(len(d3)):
-                diff[3, d3[k]] = 0.0
     return outflow
