@@ -49,7 +49,7 @@ bench: $(STAMP) openfoam
 SWEEP_ROOT ?= cases/sweep
 SWEEP_ARGS ?= --set transport.scheme=particles  # m as particles: no numerical diffusion round the vortex at small lambda
 sweep: $(STAMP)
-	$(PY) -m ergosearch.sweep --root $(SWEEP_ROOT) $(SWEEP_ARGS)
+	$(ES) sweep --root $(SWEEP_ROOT) $(SWEEP_ARGS)
 
 ## docs: regenerate the key table of docs/case-format.md from the set-up schema
 docs: $(STAMP)

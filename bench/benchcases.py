@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ergosearch.case import build_case
+from ergosearch.case.builder import build_case
 
 
 def case_in(work: Path, name: str, template: str = "unije", overrides: list[str] = ()) -> Path:

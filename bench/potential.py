@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from benchcases import case_in
-from ergosearch.case import Case
-from ergosearch.potential import Potential
+from ergosearch.case.folder import Case
+from ergosearch.physics.potential import Potential
 
 AGENTS = 5
 STEPS_PER_REPEAT = 20
@@ -58,6 +58,9 @@ def bench_potential(repeat: int, work: Path) -> list[dict]:
 
 
 if __name__ == "__main__":
+    from ergosearch.runtime import configure
+
+    configure()
     import statistics
     import tempfile
 

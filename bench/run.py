@@ -7,7 +7,9 @@ Each benchmark times ergosearch and, where there is one, its baseline in the sam
 
 from __future__ import annotations
 
-import ergosearch  # noqa: F401  (first: it keeps OpenBLAS single-threaded before numpy loads)
+from ergosearch.runtime import configure
+
+configure()  # first: the process set-up of a run (single-threaded BLAS), as the CLI has it
 
 import argparse
 import json
@@ -22,8 +24,9 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from ergosearch.case import Case, build_case
-from ergosearch.foamio import read_field, write_field
+from ergosearch.case.builder import build_case
+from ergosearch.case.folder import Case
+from ergosearch.io.foamio import read_field, write_field
 from benchcases import case_in
 from transport import bench_transport
 from potential import bench_potential

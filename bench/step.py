@@ -9,8 +9,8 @@ import time
 from pathlib import Path
 
 from benchcases import case_in
-from ergosearch.case import Case
-from ergosearch.search import Search, effective_settings
+from ergosearch.case.folder import Case
+from ergosearch.search.loop import Search, effective_settings
 
 COMPONENTS = ["potential", "avoidance", "sensing", "transport", "targets", "total"]
 
@@ -22,7 +22,7 @@ def bench_step(repeat: int, work: Path) -> list[dict]:
     search.reset()
     for _ in range(20):  # warm-up: compiled kernels, caches; all 5 agents take off meanwhile
         search.step()
-    assert int(search.flight.astype(bool).sum()) == search.n_agents
+    assert int(search.mission.flight.astype(bool).sum()) == search.n_agents
     per = {k: [] for k in COMPONENTS}
     for _ in range(max(50, 20 * repeat)):
         for k, v in zip(COMPONENTS, search.step()):

@@ -11,11 +11,12 @@ import sys
 import time
 from pathlib import Path
 
-from ergosearch import openfoam
+from ergosearch.case import openfoam
 from benchcases import case_in
-from ergosearch.case import DIM_M, Case, boundary_m
-from ergosearch.foamio import write_dict, write_field
-from ergosearch.transport import Transport
+from ergosearch.case.foamfiles import DIM_M, boundary_m
+from ergosearch.case.folder import Case
+from ergosearch.io.foamio import write_dict, write_field
+from ergosearch.physics.transport import Transport
 
 TARGET_PERIOD_S = 0.010   # one control period of the kernel, 61k cells
 TARGET_SPEEDUP = 50.0     # against the scalarTransportFoam round trip
@@ -23,9 +24,11 @@ TARGET_MEMORY_MB = 300.0  # the whole process, 61k cells
 
 _MEMORY_PROBE = """
 import resource, sys
+from ergosearch.runtime import configure
+configure()  # the process set-up of a run (as the CLI has it)
 import numpy as np
-from ergosearch.case import Case
-from ergosearch.transport import Transport
+from ergosearch.case.folder import Case
+from ergosearch.physics.transport import Transport
 c = Case(sys.argv[1])
 flux, times = c.fluxes()[0], c.flow_times()
 tr = Transport(c.mesh, flux, times, c.D)
@@ -137,6 +140,9 @@ def bench_transport(repeat: int, work: Path) -> list[dict]:
 
 
 if __name__ == "__main__":
+    from ergosearch.runtime import configure
+
+    configure()
     import tempfile
 
     with tempfile.TemporaryDirectory() as tmp:

@@ -15,8 +15,8 @@ import argparse
 import ergosearch  # noqa: F401  (first: single-threaded OpenBLAS)
 import numpy as np
 
-from ergosearch.case import Case
-from ergosearch.search import Search, effective_settings
+from ergosearch.case.folder import Case
+from ergosearch.search.loop import Search, effective_settings
 
 
 def main() -> None:
@@ -30,7 +30,7 @@ def main() -> None:
     c = Case(args.case)
     search = Search(c, effective_settings(c, None, [*args.sets, f"targets.count={args.targets}"]))
     search.reset()
-    if search.transport is None:
+    if search.s["control"]["method"] == "static":
         raise SystemExit("the case's method is static: nothing is transported")
     xy, area = c.mesh.cell_centres[:, :2], c.mesh.cell_areas
     x0, y0, x1, y1 = search.domain.water.bounds
@@ -43,10 +43,12 @@ def main() -> None:
 
     rng = np.random.default_rng(7)
     m, t, dt = search.m.copy(), search.t, search.dt
+    prng = np.random.default_rng(8)
     print(f"t = {t:g} s: TV(m, targets) = {tv(m):.4f}")
     k, every = 0, max(1, int(round(args.T / dt / 6)))
     while t < args.T - 1e-9:
-        m, _ = search.transport.step(m, t, dt)
+        search.m_field.advance(t, dt, prng)  # the run's own scheme (weno5, linear or particles)
+        m = search.m_field.field()
         search.targets.advect(search.sampler, t, dt, rng, search.sigma)
         t += dt
         k += 1
@@ -55,4 +57,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    from ergosearch.runtime import configure
+
+    configure()
     main()

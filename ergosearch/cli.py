@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Optional
+from typing import Annotated, Optional
 
 import typer
 from rich.console import Console
 from rich.table import Table
 
-from .foamio import CaseFileError
-from .settings import SettingsError
+from ergosearch.io.foamio import CaseFileError
+from ergosearch.case.settings import SettingsError
 
 app = typer.Typer(
     add_completion=False,
@@ -24,6 +24,16 @@ app = typer.Typer(
         "[bold]run[/bold] runs the search in it, [bold]report[/bold] draws and tabulates it."
     ),
 )
+
+
+@app.callback()
+def _runtime() -> None:
+    # process set-up for every command (BLAS threads, memory), not done by importing the library
+    from ergosearch.runtime import configure
+
+    configure()
+
+
 console = Console(stderr=False)
 err = Console(stderr=True)
 
@@ -47,7 +57,7 @@ def init(
     """Write a case folder from a template: meshes (FVM polyMesh, FEM gmsh), m0, the flow, D and the set-up."""
     from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
-    from .case import build_case
+    from ergosearch.case.builder import build_case
 
     try:
         with Progress(SpinnerColumn(), TextColumn("[progress.description]{task.description}"), TimeElapsedColumn(),
@@ -89,8 +99,8 @@ def run(
     Writes time directories and postProcessing/ as it goes; resumes an interrupted run."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-    from .case import Case
-    from .search import Search, effective_settings
+    from ergosearch.case.folder import Case
+    from ergosearch.search.loop import Search, effective_settings
 
     try:
         c = Case(case)
@@ -149,7 +159,8 @@ def report(
     VTK files of m and u for ParaView, report.json. Several cases: one overlay figure of eta and kappa."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from .report import Run, make_report, overlay
+    from ergosearch.report.command import make_report, overlay
+    from ergosearch.report.run import Run
 
     try:
         if len(cases) > 1:
@@ -206,7 +217,7 @@ def export(
 ) -> None:
     """Real data out: the agents' tracks per flight as GeoJSON (lon/lat) and m as CF-netCDF on a lon/lat grid.
     A finished run writes both itself; this writes them for any run, also an unfinished one."""
-    from .exports import write_m_netcdf, write_trajectories_geojson
+    from ergosearch.case.exports import write_m_netcdf, write_trajectories_geojson
 
     try:
         if out is not None:
@@ -219,14 +230,100 @@ def export(
     console.print(f"wrote {tracks}\nwrote {grid}")
 
 
-def _mount_sweep() -> None:
-    from .sweep import sweep
+def _parse_list(text: str | None, kind, what: str) -> list:
+    if text is None:
+        return []
+    items = text.split(",") if isinstance(text, str) else list(text)
+    try:
+        return [kind(str(x).strip()) if isinstance(x, str) else kind(x) for x in items if str(x).strip()]
+    except ValueError:
+        raise ValueError(f"{what}: expected a comma-separated list, got {text!r}") from None
 
-    app.command("sweep", help="Lambda sweeps of the cavity (or any template) on Dask: a case per point under "
-                              "--root, finished points skipped; CSV, figure and the paper's checks.")(sweep)
+
+def _print_checks(checks: list, console: Console) -> bool:
+    """A table of the checks; True when none failed."""
+    table = Table(title="acceptance: the paper's lambda pattern")
+    table.add_column("statement")
+    table.add_column("result")
+    table.add_column("numbers")
+    mark = {"pass": "[green]PASS[/green]", "fail": "[bold red]FAIL[/bold red]", "n/a": "[yellow]n/a[/yellow]"}
+    for c in checks:
+        table.add_row(c.statement, mark[c.status], c.detail)
+    console.print(table)
+    return all(c.status != "fail" for c in checks)
 
 
-_mount_sweep()
+def _print_sweep(result, console: Console) -> None:
+    T = max((r["T"] for r in result.rows), default=None)
+    table = Table(title=f"sweep {result.root} at T = {T:g} s" if T is not None else f"sweep {result.root}")
+    for col in ("lambda", "method", "seed", "kappa", "eta", "eta - kappa", "outflow", "wall s"):
+        table.add_column(col, justify="right")
+    for r in result.rows:
+        if r["T"] == T:
+            table.add_row(f"{r['lambda']:g}", r["method"], str(r["seed"]), f"{r['kappa']:.4f}", f"{r['eta']:.4f}",
+                          f"{r['eta'] - r['kappa']:+.4f}", f"{r['outflow']:.4f}", f"{r['wall_seconds']:.1f}")
+    console.print(table)
+
+
+@app.command("sweep")
+def sweep(
+    lambdas: Annotated[Optional[str], typer.Option("--lambdas", help="Comma-separated lambda = v / mean|w| values "
+                       "(default: the paper's 0.25, 0.5, 1, 2, 5, 10, 20, 50, 100, 200, 500, 1000).")] =
+        None,
+    methods: Annotated[str, typer.Option("--methods", help="Comma-separated: dynamic, static.")] = "dynamic,static",
+    duration: Annotated[Optional[float], typer.Option("--duration", help="T, s (default: the template's "
+                                                      "control.duration, 900 s for the cavity).")] = None,
+    seeds: Annotated[str, typer.Option("--seeds", help="Comma-separated targets.seed values; several make "
+                                       "ensembles (case names end in -s<seed>).")] = "1",
+    scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Address (tcp://host:8786) or "
+                         "scheduler JSON file of a Dask scheduler; default: a LocalCluster of one single-threaded "
+                         "worker process per core.")] = None,
+    workers: Annotated[Optional[int], typer.Option("--workers", help="Worker processes of the LocalCluster "
+                                                   "(default: one per core).")] = None,
+    root: Annotated[Path, typer.Option("--root", help="Folder of the base case, the point cases, sweep.csv and "
+                                       "sweep.png.")] = Path("cases/sweep"),
+    template: Annotated[str, typer.Option("--template", help="Template of the base case.")] = "cavity",
+    set_: Annotated[Optional[list[str]], typer.Option("--set", "-s", help="Override a set-up key of the base case "
+                    "at init (repeatable), e.g. --set mesh.fvm_cell_size=0.01.")] = None,
+    only: Annotated[Optional[list[str]], typer.Option("--only", help="Run only these points (case names, "
+                    "repeatable or comma-separated), e.g. --only lam0050-dynamic.")] = None,
+    times: Annotated[Optional[str], typer.Option("--times", help="Comma-separated T values of the CSV and the "
+                     "figure, s (default: T/3, 2T/3, T).")] = None,
+    force: Annotated[bool, typer.Option("--force", help="Run the points again from t = 0 (and, without --only, "
+                                        "rebuild the base case).")] = False,
+    report_only: Annotated[bool, typer.Option("--report-only", help="Run nothing: the CSV, the figure and the "
+                                              "checks of what is finished.")] = False,
+    strict: Annotated[bool, typer.Option("--strict", help="Exit with 3 when an acceptance statement fails.")] = False,
+) -> None:
+    """Run the lambda sweep: a case per (lambda, method, seed) under ROOT, on Dask; a rerun skips the
+    finished points. Writes ROOT/sweep.csv and ROOT/sweep.png and checks the paper's lambda pattern."""
+    from ergosearch.sweep.checks import check_acceptance
+    from ergosearch.sweep.points import ERROR_FILE, LAMBDAS, SweepError
+    from ergosearch.sweep.runner import run_sweep
+
+    try:
+        only_list = [n.strip() for item in (only or []) for n in item.split(",") if n.strip()]
+        result = run_sweep(lambdas=_parse_list(lambdas, float, "--lambdas") if lambdas else LAMBDAS,
+                           methods=_parse_list(methods, str, "--methods"), seeds=_parse_list(seeds, int, "--seeds"),
+                           duration=duration, root=root, template=template, overrides=set_ or [],
+                           scheduler=scheduler, workers=workers, force=force, only=only_list,
+                           times=_parse_list(times, float, "--times") if times else None, console=console,
+                           report_only=report_only)
+    except (SweepError, SettingsError, CaseFileError, ValueError, OSError) as exc:
+        err.print(f"[bold red]error:[/bold red] {exc}", highlight=False, soft_wrap=True)
+        raise typer.Exit(code=2)
+    _print_sweep(result, console)
+    console.print(f"ran {len(result.ran)}, skipped {len(result.skipped)} finished, failed {len(result.failed)}; "
+                  f"{result.seconds:.1f} s. CSV {result.csv}" + (f", figure {result.png}" if result.png else ""),
+                  highlight=False)
+    ok = _print_checks(check_acceptance(result.rows), console)
+    if result.failed:
+        for name, error in result.failed.items():
+            err.print(f"[bold red]failed:[/bold red] {name}: {error}\n  see {result.root / name / ERROR_FILE}; "
+                      f"rerun it alone with --only {name}", highlight=False, soft_wrap=True)
+        raise typer.Exit(code=1)
+    if strict and not ok:
+        raise typer.Exit(code=3)
 
 
 def main() -> None:  # pragma: no cover

@@ -8,9 +8,9 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .settings import keys_table
+from ergosearch.case.settings import keys_table
 
-BEGIN = "<!-- keys:begin (generated from ergosearch/settings.py by `make docs`) -->"
+BEGIN = "<!-- keys:begin (generated from ergosearch/case/settings.py by `make docs`) -->"
 END = "<!-- keys:end -->"
 
 

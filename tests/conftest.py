@@ -9,8 +9,11 @@ from pathlib import Path
 
 import pytest
 
-from ergosearch.case import build_case
-from ergosearch.openfoam import BASHRC as OPENFOAM_BASHRC
+from ergosearch.runtime import configure
+
+configure()  # the process set-up of the entry points (BLAS threads), as the CLI has it
+from ergosearch.case.builder import build_case
+from ergosearch.case.openfoam import BASHRC as OPENFOAM_BASHRC
 
 SMALL_CAVITY = ["mesh.fvm_cell_size=0.02", "mesh.fem_size=0.05"]
 

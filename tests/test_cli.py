@@ -7,8 +7,8 @@ import sys
 import numpy as np
 import pytest
 
-from ergosearch.case import Case
-from ergosearch.foamio import write_field
+from ergosearch.case.folder import Case
+from ergosearch.io.foamio import write_field
 
 SMALL = ["--set", "mesh.fvm_cell_size=0.02", "--set", "mesh.fem_size=0.05"]
 

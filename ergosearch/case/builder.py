@@ -1,0 +1,212 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""`ergosearch init`: a case folder built from a template with `--set` overrides, atomically.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ergosearch.case import settings as settings_mod
+from ergosearch.case.drift import loss_epoch, particles_in_water, target_bandwidth, target_epoch
+from ergosearch.case.folder import Case
+from ergosearch.case.foamfiles import DIM_M, DIM_U, boundary_m, boundary_u, write_system, write_transport
+from ergosearch.case.layout import CaseLayout
+from ergosearch.case.rules import areas_in_metres, diffusion, domain_from_settings, resolve_base
+from ergosearch.case.templates import template_dir, template_settings
+from ergosearch.domain.areas import initial_density
+from ergosearch.domain.epoch import iso, seconds_since
+from ergosearch.io.cfcurrents import read_currents
+from ergosearch.io.foamio import CaseFileError, write_field
+from ergosearch.io.opendrift import kde_density
+from ergosearch.mesh.femmesh import triangulate, write_msh
+from ergosearch.mesh.fvmesh import structured_mesh, write_polymesh
+from ergosearch.physics.currents import Snapshots, cavity_flow, channel_flow, currents_on_mesh
+from ergosearch.physics.flow import FluxReport
+
+__all__ = ["SETUP_HEADER", "BuildReport", "build_case"]
+
+
+SETUP_HEADER = """\
+# ergosearch search set-up. Every key, its unit and default: docs/case-format.md.
+# Lengths in metres (or lon/lat degrees where a key says so), times in seconds.
+# domain, mesh, flow, transport and targets.areas are used by `ergosearch init`; a run takes
+# m0, U and DT from the case files (0/m, 0/U or constant/flow, constant/transportProperties).
+"""
+
+
+@dataclass
+class BuildReport:
+    """What `build_case` made: sizes, checks and timings."""
+
+    path: Path
+    n_cells: int
+    n_fem_nodes: int
+    n_fem_triangles: int
+    water_area: float          # m^2, FVM
+    domain_area: float         # m^2, polygon
+    m0_integral: float
+    flux: FluxReport | None
+    mean_speed: float          # m/s, area mean over snapshots
+    max_speed: float           # m/s
+    n_snapshots: int
+    D: float
+    seconds: float
+    timings: dict[str, float] = field(default_factory=dict)
+    notes: list[tuple[str, str]] = field(default_factory=list)  # (what, text) rows about imported data
+
+
+def build_case(template: str, dest: str | Path, overrides: list[str] = (), force: bool = False,
+               progress: Callable[[str], None] | None = None) -> BuildReport:
+    """Write a case from a template with `--set` overrides, into a temporary folder beside `dest`,
+    then rename it into place (an existing `dest` is replaced only with `force`)."""
+    dest = Path(dest)
+    if dest.exists() and not force:
+        raise CaseFileError(f"{dest}: exists already (use --force to replace it)")
+    tdir = template_dir(template)
+    raw = settings_mod.apply_overrides(template_settings(template), list(overrides))
+    s = settings_mod.validate(raw, f"{template} template with --set")
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dest.parent / f".{dest.name}.tmp-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    try:
+        report = _build(s, tdir, tmp, dest, progress or (lambda msg: None))
+        if dest.exists():
+            old = dest.parent / f".{dest.name}.old-{os.getpid()}"
+            dest.rename(old)
+            tmp.rename(dest)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            tmp.rename(dest)
+        CaseLayout(dest).foam_file.touch()
+        (dest / f"{tmp.name}.foam").unlink(missing_ok=True)
+        report.path = dest
+        return report
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _build(s: dict, tdir: Path, root: Path, dest: Path, say: Callable[[str], None]) -> BuildReport:
+    t_start = time.perf_counter()
+    timings: dict[str, float] = {}
+
+    def lap(name: str, t0: float) -> float:
+        t1 = time.perf_counter()
+        timings[name] = t1 - t0
+        return t1
+
+    t = t_start
+    lay = CaseLayout(root)
+    lay.constant.mkdir(parents=True)
+    say("domain")
+    if s["domain"]["kind"] == "geojson":
+        given = Path(s["domain"]["coastline"]).expanduser()
+        src = given if given.is_absolute() or given.is_file() else tdir / given
+        if not src.is_file():
+            raise CaseFileError(f"{src}: coastline file is missing (domain.coastline)")
+        domain = domain_from_settings(s, src.parent, src.name)  # errors name the user's file
+        shutil.copyfile(src, lay.constant / src.name)
+        note = src.with_name(src.stem + ".SOURCE.md")
+        if note.is_file():
+            shutil.copyfile(note, lay.constant / note.name)
+        s["domain"]["coastline"] = src.name
+    else:
+        domain = domain_from_settings(s, lay.constant)
+    ag = s["agents"]  # a base on land or outside is refused now, not first at run time
+    resolve_base(s["mission"]["base"], domain, s["domain"]["kind"] == "geojson",
+                 2 * ag["min_turn_radius"] + ag["clearance"])
+    notes: list[tuple[str, str]] = []
+    flow_src = _copy_input(s, "flow", "file", tdir, root) if s["flow"]["kind"] == "netcdf" else None
+    track_src = _copy_input(s, "targets", "file", tdir, root) if s["targets"]["source"] == "opendrift" else None
+    grid = read_currents(flow_src) if flow_src is not None else None
+    epoch = loss_epoch(s, track_src, grid)
+    if epoch is not None:
+        notes.append(("loss of the targets (t = 0)", iso(epoch)))
+    t = lap("domain", t)
+    say("finite-volume mesh")
+    fvm = structured_mesh(domain, s["mesh"]["fvm_cell_size"])
+    write_polymesh(fvm, lay.polymesh)
+    t = lap("fvm mesh", t)
+    say("FEM mesh (gmsh)")
+    fem = triangulate(domain, s["mesh"]["fem_size"])
+    write_msh(fem, lay.fem)
+    t = lap("fem mesh", t)
+
+    say("flow")
+    kind = s["flow"]["kind"]
+    snaps: Snapshots | None = None
+    if kind == "cavity":
+        u0 = cavity_flow(fvm, fem, s["flow"]["mean_speed"], walls=domain.outer_patch)
+        snaps = Snapshots(np.array([0.0]), u0[None])
+    elif kind == "channel":
+        f = s["flow"]
+        snaps = channel_flow(fvm, f["speed"], f["max_speed"], f["heading_start"], f["heading_end"], f["speed_variation"],
+                             f["duration"], f["snapshot_interval"])
+    elif kind == "netcdf":
+        snaps, crep = currents_on_mesh(grid, fvm, domain.projection, epoch, float(s["control"]["duration"]))
+        notes.append(("currents", str(crep)))
+    else:
+        snaps = Snapshots(np.array([0.0]), np.zeros((1, fvm.n_cells, 3)))
+    bu = boundary_u(fvm)
+    write_field(lay.u0, snaps.velocity[0], bu, DIM_U, location="0")
+    if len(snaps.times) > 1:
+        for tk, uk in zip(snaps.times, snaps.velocity):
+            snap = lay.flow_snapshot(tk)
+            write_field(snap, uk, bu, DIM_U, location=str(snap.parent.relative_to(root)))
+    t = lap("flow", t)
+
+    say("initial probability m0")
+    cell_xy = fvm.cell_centres[:, :2]
+    if track_src is not None:
+        when = target_epoch(s, epoch)
+        xy, p, n_land, n_out = particles_in_water(track_src, when, domain)
+        h = target_bandwidth(s, xy, fvm)
+        m0 = kde_density(xy, cell_xy, fvm.cell_areas, h, where=str(track_src))
+        notes.append(("targets", f"{len(xy)} of {p.n_total} particles of {track_src.name} at {iso(when)} "
+                                 f"(t = {seconds_since(when, epoch):g} s); dropped: {p.n_inactive} inactive, "
+                                 f"{n_land} on land, {n_out} outside the domain"))
+        notes.append(("m0", f"kernel density of the particles, bandwidth {h[0]:.4g} x {h[1]:.4g} m"))
+    else:
+        areas = areas_in_metres(s, domain.projection)
+        m0 = initial_density(areas, cell_xy, fvm.cell_areas,
+                             where=f"{s['name']} set-up (template and --set): targets.areas")
+    write_field(lay.m0, m0, boundary_m(fvm), DIM_M, location="0")
+    d = diffusion(s)
+    write_transport(root, d)
+    write_system(root, s)
+    lay.setup.write_text(settings_mod.dump(s, SETUP_HEADER))
+    t = lap("fields", t)
+
+    say("fluxes")
+    case = Case(root)
+    fluxes, rep = case.fluxes()
+    lap("fluxes", t)
+    speeds = np.linalg.norm(snaps.velocity[..., :2], axis=2)
+    a = fvm.cell_areas
+    return BuildReport(path=dest, n_cells=fvm.n_cells, n_fem_nodes=len(fem.points), n_fem_triangles=len(fem.triangles),
+                       water_area=float(a.sum()), domain_area=float(domain.water.area),
+                       m0_integral=float(np.dot(m0, a)), flux=rep, mean_speed=float((speeds @ a).mean() / a.sum()),
+                       max_speed=float(speeds.max()), n_snapshots=len(snaps.times), D=d,
+                       seconds=time.perf_counter() - t_start, timings=timings, notes=notes)
+
+
+def _copy_input(s: dict, section: str, key: str, tdir: Path, root: Path) -> Path:
+    """Copy the data file of `section.key` into constant/ (under its own name, made unique) and record
+    the bare name in the set-up; the source path is absolute, relative to the current folder, or a
+    template file. Returns the source path."""
+    given = Path(s[section][key]).expanduser()
+    src = given if given.is_absolute() or given.is_file() else tdir / given
+    if not src.is_file():
+        raise CaseFileError(f"{src}: file is missing ({section}.{key})")
+    name = src.name
+    if (CaseLayout(root).constant / name).exists():
+        name = f"{section}-{name}"
+    shutil.copyfile(src, CaseLayout(root).constant / name)
+    s[section][key] = name
+    return src

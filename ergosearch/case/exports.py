@@ -1,0 +1,230 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""A run's results in the formats GIS and SAR tools open (cases with a geographic domain).
+
+- `write_trajectories_geojson(case, out)`: the agents' tracks as GeoJSON (RFC 7946, WGS84
+  lon/lat): a FeatureCollection with one LineString Feature per agent and flight, read from
+  postProcessing/agents.csv (a `flight` column of 1-based flight numbers while airborne, 0 on
+  the ground; without that column every row is flight 1). Properties: `agent`, `flight`,
+  `start`/`end` (s from the loss of the targets), `start_time`/`end_time` (ISO 8601 UTC, or null
+  when the case has no mission.loss_time), `times` (s, one per vertex) and `loss_time`.
+- `write_m_netcdf(case, out)`: the remaining probability m of every written time directory
+  (0/ included) as CF-1.8 netCDF on a regular lon/lat grid over domain.bbox, with spacing about
+  one FVM cell. Each grid point takes the value of the FVM cell that contains it (the nearest
+  cell centre within half a cell in both axes: the FVM mesh is a square grid in the case's
+  projection); NaN on land and outside the mesh. Values are densities per square metre of the
+  projected area (domain.crs), so the integral is sum(m * cell_area) with `cell_area` the
+  projected area of each grid cell (m2), also in the file; `remaining(time)` is the integral of
+  m on the FVM mesh itself, for comparison.
+
+Both raise ValueError for a case whose domain has no geographic position (a `rectangle`
+domain); `is_geographic(case)` tells beforehand.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ergosearch import __version__
+from ergosearch.case.folder import Case
+from ergosearch.case.rules import domain_from_settings
+from ergosearch.domain.epoch import iso
+from ergosearch.io.foamio import CaseFileError, read_field
+from ergosearch.case.output import read_csv
+from ergosearch.case.output import written_times
+
+__all__ = ["is_geographic", "write_trajectories_geojson", "write_m_netcdf", "lonlat_grid"]
+
+COORD_DECIMALS = 7  # GeoJSON lon/lat decimals: 1e-7 deg is about 1 cm
+_WGS84_A, _WGS84_F = 6378137.0, 1.0 / 298.257223563
+
+
+def is_geographic(case_path: str | Path) -> bool:
+    """Whether the case's domain has a geographic position (a geojson domain with a CRS)."""
+    return Case(case_path).settings["domain"]["kind"] == "geojson"
+
+
+def _geographic_case(case_path: str | Path) -> Case:
+    c = Case(case_path)
+    if c.settings["domain"]["kind"] != "geojson":
+        raise ValueError(f"{c.path}: a {c.settings['domain']['kind']} domain has no geographic position; "
+                         "GeoJSON and CF-netCDF exports need a geojson domain (lon/lat)")
+    return c
+
+
+def _atomic_write(out: Path, write) -> Path:
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
+    try:
+        write(tmp)
+        tmp.replace(out)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return out
+
+
+def _read_agents(path: Path) -> dict[str, np.ndarray]:
+    if not path.is_file():
+        raise CaseFileError(f"{path}: no agent trajectories (run the search first)")
+    cols = read_csv(path)
+    missing = [k for k in ("time", "agent", "x", "y") if k not in cols]
+    if missing:
+        raise CaseFileError(f"{path}: missing column(s) {', '.join(missing)} (have {', '.join(cols)})")
+    if "flight" not in cols:
+        cols["flight"] = np.ones(len(cols["time"]))
+    return cols
+
+
+def _time_text(t: float, epoch: np.datetime64 | None) -> str | None:
+    if epoch is None:
+        return None
+    return iso(np.datetime64(epoch, "ns") + np.timedelta64(int(round(t * 1e9)), "ns"))
+
+
+def write_trajectories_geojson(case_path: str | Path, out: str | Path | None = None) -> Path:
+    """Write the agents' tracks per flight as a GeoJSON FeatureCollection (lon/lat WGS84); default
+    `out`: CASE/postProcessing/trajectories.geojson. Returns the path written."""
+    c = _geographic_case(case_path)
+    out = Path(out) if out is not None else c.layout.trajectories
+    a = _read_agents(c.layout.agents)
+    proj = domain_from_settings(c.settings, c.layout.constant).projection
+    lon, lat = proj.to_lonlat(a["x"], a["y"])
+    epoch = c.epoch
+    features = []
+    agent, flight = a["agent"].astype(np.int64), a["flight"].astype(np.int64)
+    for ag in np.unique(agent):
+        for fl in np.unique(flight[(agent == ag) & (flight > 0)]):
+            idx = np.flatnonzero((agent == ag) & (flight == fl))
+            idx = idx[np.argsort(a["time"][idx], kind="stable")]
+            if len(idx) < 2:
+                continue
+            t = a["time"][idx]
+            coords = np.round(np.column_stack([lon[idx], lat[idx]]), COORD_DECIMALS).tolist()
+            features.append({
+                "type": "Feature",
+                "geometry": {"type": "LineString", "coordinates": coords},
+                "properties": {"agent": int(ag), "flight": int(fl), "start": float(t[0]), "end": float(t[-1]),
+                               "start_time": _time_text(float(t[0]), epoch), "end_time": _time_text(float(t[-1]), epoch),
+                               "loss_time": iso(epoch) if epoch is not None else None,
+                               "times": [float(v) for v in t]},
+            })
+    doc = {"type": "FeatureCollection", "name": f"{c.settings['name']} agent trajectories", "features": features}
+    return _atomic_write(out, lambda p: p.write_text(json.dumps(doc, separators=(",", ":"))))
+
+
+def lonlat_grid(bbox: tuple[float, float, float, float], spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """Cell-centre longitudes and latitudes (deg) of a regular grid over the lon/lat box with a
+    spacing of about `spacing` metres on the WGS84 ellipsoid at the box's middle latitude."""
+    lon0, lat0, lon1, lat1 = (float(v) for v in bbox)
+    phi = math.radians(0.5 * (lat0 + lat1))
+    e2 = _WGS84_F * (2 - _WGS84_F)
+    w = 1 - e2 * math.sin(phi) ** 2
+    m_per_deg_lat = math.radians(1) * _WGS84_A * (1 - e2) / w ** 1.5
+    m_per_deg_lon = math.radians(1) * _WGS84_A / math.sqrt(w) * math.cos(phi)
+    nlon = max(1, math.ceil((lon1 - lon0) * m_per_deg_lon / spacing - 1e-9))
+    nlat = max(1, math.ceil((lat1 - lat0) * m_per_deg_lat / spacing - 1e-9))
+    lon = lon0 + (np.arange(nlon) + 0.5) * (lon1 - lon0) / nlon
+    lat = lat0 + (np.arange(nlat) + 0.5) * (lat1 - lat0) / nlat
+    return lon, lat
+
+
+def _cell_areas(proj, lon: np.ndarray, lat: np.ndarray) -> np.ndarray:
+    """Projected area (m^2) of each lon/lat grid cell (nlat, nlon), corners projected (shoelace)."""
+    def edges(c):
+        d = np.diff(c) if len(c) > 1 else np.array([1.0])
+        return np.concatenate([[c[0] - 0.5 * d[0]], 0.5 * (c[1:] + c[:-1]), [c[-1] + 0.5 * d[-1]]])
+
+    elon, elat = np.meshgrid(edges(lon), edges(lat))
+    x, y = proj.to_xy(elon, elat)
+    x, y = x.reshape(elon.shape), y.reshape(elon.shape)
+    px = [x[:-1, :-1], x[:-1, 1:], x[1:, 1:], x[1:, :-1]]
+    py = [y[:-1, :-1], y[:-1, 1:], y[1:, 1:], y[1:, :-1]]
+    s = sum(px[k] * py[(k + 1) % 4] - px[(k + 1) % 4] * py[k] for k in range(4))
+    return 0.5 * np.abs(s)
+
+
+def write_m_netcdf(case_path: str | Path, out: str | Path | None = None, spacing: float | None = None) -> Path:
+    """Write m of every written time as CF-1.8 netCDF on a regular lon/lat grid; default `out`:
+    CASE/postProcessing/m.nc, default `spacing` (m): the FVM cell size. Returns the path written."""
+    import xarray as xr
+    from pyproj import CRS
+
+    c = _geographic_case(case_path)
+    out = Path(out) if out is not None else c.layout.m_netcdf
+    s = c.settings
+    mesh = c.mesh
+    proj = domain_from_settings(s, c.layout.constant).projection
+    h = float(np.sqrt(np.mean(mesh.cell_areas)))
+    lon, lat = lonlat_grid(tuple(s["domain"]["bbox"]), spacing or h)
+    glon, glat = np.meshgrid(lon, lat)
+    gx, gy = proj.to_xy(glon.ravel(), glat.ravel())
+    tree = cKDTree(mesh.cell_centres[:, :2])
+    dist, cell = tree.query(np.column_stack([gx, gy]), p=np.inf, distance_upper_bound=0.5 * h * (1 + 1e-9))
+    inside = np.isfinite(dist)
+    times = [(tw, d / "m") for tw, d in written_times(c.path, state=False)]
+    if not times:
+        raise CaseFileError(f"{c.path}: no time directory holds an m")
+    m = np.full((len(times), glon.size), np.nan)
+    remaining = np.empty(len(times))
+    for k, (_, path) in enumerate(times):
+        mk, _ = read_field(path, mesh.n_cells, nonnegative=True)
+        m[k, inside] = mk[cell[inside]]
+        remaining[k] = float(np.dot(mk, mesh.cell_areas))
+    m = m.reshape(len(times), len(lat), len(lon))
+    epoch = c.epoch
+    if epoch is not None:
+        t_units = f"seconds since {iso(epoch)[:-1].replace('T', ' ')}"
+        t_note = "time from the loss of the targets (mission.loss_time)"
+    else:
+        t_units = "seconds since 1970-01-01 00:00:00"
+        t_note = ("the case has no mission.loss_time: times are seconds from the loss of the targets, "
+                  "which is put at 1970-01-01 00:00:00 UTC")
+    crs_name = s["domain"]["crs"]
+    now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+    ds = xr.Dataset(
+        {
+            "m": (("time", "lat", "lon"), m, {
+                "long_name": "probability density of undetected target presence",
+                "units": "m-2", "grid_mapping": "crs", "cell_measures": "area: cell_area",
+                "comment": (f"density per square metre of the projected area ({crs_name}); its integral is "
+                            "sum(m * cell_area). Each grid point takes the value of the finite-volume cell that "
+                            "contains it; NaN on land and outside the mesh.")}),
+            "cell_area": (("lat", "lon"), _cell_areas(proj, lon, lat), {
+                "long_name": f"area of the grid cell projected to {crs_name}", "standard_name": "cell_area",
+                "units": "m2", "grid_mapping": "crs"}),
+            "remaining": (("time",), remaining, {
+                "long_name": "integral of m over the water on the finite-volume mesh (1 - eta)", "units": "1"}),
+            "crs": ((), np.int32(0), {
+                "grid_mapping_name": "latitude_longitude", "longitude_of_prime_meridian": 0.0,
+                "semi_major_axis": _WGS84_A, "inverse_flattening": 1.0 / _WGS84_F,
+                "crs_wkt": CRS("EPSG:4326").to_wkt(), "epsg_code": "EPSG:4326"}),
+        },
+        coords={
+            "time": ("time", np.array([t for t, _ in times]), {
+                "standard_name": "time", "long_name": "time", "axis": "T", "units": t_units,
+                "calendar": "standard", "comment": t_note}),
+            "lat": ("lat", lat, {"standard_name": "latitude", "long_name": "latitude", "units": "degrees_north",
+                                 "axis": "Y"}),
+            "lon": ("lon", lon, {"standard_name": "longitude", "long_name": "longitude", "units": "degrees_east",
+                                 "axis": "X"}),
+        },
+        attrs={
+            "Conventions": "CF-1.8",
+            "title": f"{s['name']}: remaining probability of undetected target presence",
+            "history": f"{now}: written by ergosearch {__version__} from the case {c.path.name}",
+            "source": f"ergosearch {__version__}: ergodic (HEDAC) UAV search over an advected, diffused "
+                      f"probability field (transport.scheme {s['transport']['scheme']} on the case's mesh)",
+            "references": "Lanca, Jakac, Calinon, Ivic: Ergodic exploration of dynamic distribution",
+            "case_crs": crs_name,
+        },
+    )
+    enc = {"m": {"_FillValue": np.nan, "zlib": True, "complevel": 4, "shuffle": True}, "cell_area": {"_FillValue": None}, "remaining": {"_FillValue": None},
+           "time": {"_FillValue": None, "dtype": "float64"}, "lat": {"_FillValue": None},
+           "lon": {"_FillValue": None}}
+    return _atomic_write(out, lambda p: ds.to_netcdf(p, format="NETCDF4", encoding=enc))

@@ -1,0 +1,182 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""A case folder read back: its set-up, meshes, m0, flow, D and the derived fluxes (see `case.layout`)."""
+
+from __future__ import annotations
+
+import hashlib
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from ergosearch.case import settings as settings_mod
+from ergosearch.case.drift import particles_in_water, target_epoch
+from ergosearch.case.layout import CaseLayout
+from ergosearch.case.rules import domain_from_settings
+from ergosearch.case.settings import SettingsError
+from ergosearch.domain.epoch import seconds_since, to_datetime64
+from ergosearch.io.foamio import CaseFileError, read_dict, read_field
+from ergosearch.io.opendrift import first_time
+from ergosearch.mesh.femmesh import FemMesh, read_msh
+from ergosearch.mesh.fvmesh import FvMesh, read_polymesh
+from ergosearch.physics.currents import Snapshots
+from ergosearch.physics.flow import FluxReport, imbalance, interpolate_to_faces, project
+
+__all__ = ["Case"]
+
+
+def _digest(paths: list[Path]) -> str:
+    h = hashlib.sha256()
+    for p in paths:
+        h.update(str(p.name).encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+class Case:
+    """A case folder read back: set-up, meshes, m0, flow, D and the derived fluxes (cached)."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.layout = CaseLayout(self.path)
+        if not self.path.is_dir():
+            raise CaseFileError(f"{self.path}: no such case folder")
+
+    @cached_property
+    def settings(self) -> dict:
+        return settings_mod.load(self.layout.setup)
+
+    @cached_property
+    def mesh(self) -> FvMesh:
+        return read_polymesh(self.layout.polymesh)
+
+    @cached_property
+    def fem(self) -> FemMesh:
+        return read_msh(self.layout.fem)
+
+    @cached_property
+    def m0(self) -> np.ndarray:
+        """m at t = 0 (C,), 1/m^2; nonnegative and finite."""
+        m, _ = read_field(self.layout.m0, self.mesh.n_cells, nonnegative=True)
+        return m
+
+    @cached_property
+    def D(self) -> float:
+        """Diffusion DT from constant/transportProperties, m^2/s."""
+        path = self.layout.transport_properties
+        data = read_dict(path)
+        if "DT" not in data:
+            raise CaseFileError(f"{path}: no DT entry (the diffusion of m, m^2/s)")
+        dt = data["DT"]
+        value = getattr(dt, "value", dt)
+        try:
+            value = float(value)
+        except (TypeError, ValueError):
+            raise CaseFileError(f"{path}: DT must be a number (m^2/s), got {dt!r}") from None
+        if not np.isfinite(value) or value < 0:
+            raise CaseFileError(f"{path}: DT must be >= 0 m^2/s, got {value}")
+        return value
+
+    @property
+    def projects_flow(self) -> bool:
+        """flow.project of the set-up (True when the case has no set-up file)."""
+        return bool(self.settings["flow"]["project"]) if (self.layout.setup).is_file() else True
+
+    @cached_property
+    def epoch(self) -> np.datetime64 | None:
+        """The loss of the targets (t = 0) as datetime64 UTC, from mission.loss_time; None if unknown."""
+        lt = self.settings["mission"]["loss_time"]
+        return to_datetime64(lt) if lt is not None else None
+
+    @cached_property
+    def particles(self) -> tuple[np.ndarray, float]:
+        """The OpenDrift particles in the water (K,2) m at the targets' time (targets.source opendrift)
+        and that time in s from the loss. m0 (0/m) is their density; the search's targets are drawn
+        from them (`target_positions`)."""
+        s = self.settings
+        if s["targets"]["source"] != "opendrift":
+            raise SettingsError(f"{self.layout.setup}: targets.source is {s['targets']['source']}, not opendrift")
+        path = self.layout.constant / s["targets"]["file"]
+        epoch = self.epoch if self.epoch is not None else first_time(path)
+        when = target_epoch(s, epoch)
+        xy, _, _, _ = particles_in_water(path, when, domain_from_settings(s, self.layout.constant))
+        return xy, float(seconds_since(when, epoch))
+
+    @property
+    def targets_time(self) -> float:
+        """When m0 and the targets hold, s from the loss: 0 for target areas; for an OpenDrift file the
+        time its particles are taken at (targets.time, else mission.delay: the search start)."""
+        return self.particles[1] if self.settings["targets"]["source"] == "opendrift" else 0.0
+
+    def target_positions(self, n: int | None = None, rng: np.random.Generator | None = None) -> np.ndarray:
+        """Start positions (n,2) m of the simulated targets from the OpenDrift particles in the water at
+        `targets_time`: all of them when n is None; else n of them, drawn with `rng` (default seeded
+        by targets.seed) without replacement, or every particle and the rest with replacement when n
+        exceeds their number."""
+        xy = self.particles[0]
+        if n is None:
+            return xy.copy()
+        rng = rng if rng is not None else np.random.default_rng(int(self.settings["targets"]["seed"]))
+        if n <= len(xy):
+            return xy[rng.choice(len(xy), size=n, replace=False)]
+        return np.vstack([xy, xy[rng.choice(len(xy), size=n - len(xy), replace=True)]])
+
+    def flow_sources(self) -> list[tuple[float, Path]]:
+        """(time, U file) of the flow: the snapshots of constant/flow, or 0/U alone."""
+        fdir = self.layout.flow_dir
+        if fdir.is_dir():
+            items = []
+            for sub in fdir.iterdir():
+                if (sub / "U").is_file():
+                    try:
+                        items.append((float(sub.name), sub / "U"))
+                    except ValueError:
+                        raise CaseFileError(f"{sub}: a flow snapshot folder must be named by its time in s") from None
+            if items:
+                return sorted(items)
+        return [(0.0, self.layout.u0)]
+
+    def flow_times(self) -> np.ndarray:
+        """Times (S,) s of the flow snapshots (without reading their fields)."""
+        return np.array([t for t, _ in self.flow_sources()], dtype=float)
+
+    def velocity(self) -> Snapshots:
+        """Cell velocities of every flow source, m/s."""
+        srcs = self.flow_sources()
+        vel = np.stack([read_field(p, self.mesh.n_cells, components=3)[0] for _, p in srcs])
+        return Snapshots(np.array([t for t, _ in srcs]), vel)
+
+    def fluxes(self) -> tuple[np.ndarray, FluxReport]:
+        """Divergence-free face fluxes (S, F) m^3/s of every flow source, from U interpolated to the
+        faces and projected on the mesh; cached in constant/cache, rebuilt when a source changes.
+        The report is the worst snapshot's."""
+        srcs = self.flow_sources()
+        mesh_files = [self.layout.polymesh / n for n in ("points", "faces", "owner", "neighbour", "boundary")]
+        projected = self.projects_flow
+        key = _digest(mesh_files + [p for _, p in srcs]) + ("" if projected else "-unprojected")
+        cache = self.layout.flux_cache
+        if cache.is_file():
+            try:
+                with np.load(cache) as z:
+                    if str(z["key"]) == key:
+                        return z["flux"], FluxReport(float(z["before"]), float(z["after"]), float(z["max_flux"]))
+            except (OSError, KeyError, ValueError):
+                pass  # a broken cache is rebuilt
+        vel = self.velocity()
+        out, reps = [], []
+        for u in vel.velocity:
+            if projected:
+                f, rep = project(self.mesh, interpolate_to_faces(self.mesh, u))
+            else:
+                f = interpolate_to_faces(self.mesh, u)
+                b = imbalance(self.mesh, f)
+                rep = FluxReport(b, b, float(np.abs(f).max(initial=0.0)))
+            out.append(f)
+            reps.append(rep)
+        flux = np.stack(out)
+        worst = FluxReport(max(r.before for r in reps), max(r.after for r in reps), max(r.max_flux for r in reps))
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        tmp = cache.with_suffix(".tmp.npz")
+        np.savez(tmp, key=key, flux=flux, before=worst.before, after=worst.after, max_flux=worst.max_flux)
+        tmp.replace(cache)
+        return flux, worst

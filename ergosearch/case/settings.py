@@ -1,0 +1,488 @@
+"""The search set-up of a case: one human-edited YAML file, validated against a schema.
+
+The schema below is the single description of every key (type, default, unit, allowed
+values); it validates files and `--set` overrides, fills defaults, and writes the key table
+of docs/case-format.md. Errors are `SettingsError`, whose message names the file, the key and
+what is allowed.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from ergosearch.domain.epoch import parse_iso
+
+__all__ = ["SettingsError", "Key", "Items", "SCHEMA", "load", "validate", "apply_overrides", "dump", "keys_table"]
+
+
+class SettingsError(ValueError):
+    """An invalid search set-up; the message names the file and the key."""
+
+
+@dataclass(frozen=True)
+class Key:
+    """One set-up key. `kind`: 'float', 'int', 'str', 'bool', 'point' (two numbers),
+    'polygon' (list of points), 'time' (ISO 8601 date-time, kept as UTC text), 'place' (a point,
+    or the path of a GeoJSON file holding a Point), 'any'."""
+
+    kind: str
+    default: Any
+    doc: str
+    unit: str = ""
+    min: float | None = None
+    max: float | None = None
+    open_min: bool = False  # min excluded
+    choices: tuple | None = None
+    nullable: bool = False
+
+
+@dataclass(frozen=True)
+class Items:
+    """A list of sub-sections, each validated against `schema`."""
+
+    schema: dict
+    default: list
+    doc: str
+
+
+def _num(doc, default, unit="", **kw):
+    return Key("float", default, doc, unit, **kw)
+
+
+SCHEMA: dict[str, Any] = {
+    "name": Key("str", "case", "A name for the scenario (shown in reports)."),
+    "domain": {
+        "kind": Key("str", "rectangle", "How the water is described.", choices=("rectangle", "geojson")),
+        "size": Key("point", [1.0, 1.0], "rectangle: width and height.", "m"),
+        "origin": Key("point", [0.0, 0.0], "rectangle: lower-left corner.", "m"),
+        "obstacles": Key("any", [], "rectangle: obstacle polygons, each a list of [x, y] corners.", "m"),
+        "coastline": Key("str", "coastline.geojson", "geojson: land polygons (WGS84 lon/lat): a template file, or the path of your own GeoJSON; init copies it into constant/."),
+        "bbox": Key("any", None, "geojson: the search box [lon_min, lat_min, lon_max, lat_max]; its edges are open sea.",
+                    "deg", nullable=True),
+        "crs": Key("str", "EPSG:32633", "geojson: the metric projection the case works in (pyproj CRS string)."),
+    },
+    "mesh": {
+        "fvm_cell_size": _num("Edge of the square finite-volume cells (transport of m).", 0.004, "m", min=0, open_min=True),
+        "fem_size": _num("Target edge length of the FEM triangles (HEDAC potential).", 0.0105, "m", min=0, open_min=True),
+    },
+    "flow": {
+        "kind": Key("str", "cavity", "How init makes the flow: 'cavity' (lid-driven Stokes flow around the obstacles), "
+                    "'channel' (transient potential flow through the open sea), 'netcdf' (the current of a CF-netCDF "
+                    "file, flow.file), 'none' (still water).",
+                    choices=("cavity", "channel", "netcdf", "none")),
+        "file": Key("str", None, "netcdf: CF-netCDF file of the surface current (eastward/northward_sea_water_velocity "
+                    "or Copernicus uo/vo on a lon/lat grid); init copies it into constant/ and writes its times as "
+                    "flow snapshots.", nullable=True),
+        "project": Key("bool", True, "Project the face fluxes of the flow to be discretely divergence-free (the "
+                       "cell imbalance before and after is reported); false uses the interpolated fluxes as they are."),
+        "mean_speed": _num("cavity: area-mean speed the flow is scaled to.", 3e-4, "m/s", min=0),
+        "speed": _num("channel: mean far-field speed of the current.", 0.15, "m/s", min=0),
+        "max_speed": _num("channel: cap on the cell speeds (potential flow is singular at convex corners).", 0.4,
+                          "m/s", min=0),
+        "heading_start": _num("channel: far-field direction the current flows toward at t = 0 (clockwise from grid north).",
+                              150.0, "deg", min=-360, max=360),
+        "heading_end": _num("channel: far-field direction at the last snapshot.", 270.0, "deg", min=-360, max=360),
+        "speed_variation": _num("channel: relative tidal modulation of the far-field speed (0 = steady speed).",
+                                0.3, "", min=0, max=0.95),
+        "duration": _num("channel: time covered by the flow snapshots.", 21600.0, "s", min=0, open_min=True),
+        "snapshot_interval": _num("channel: time between flow snapshots.", 1800.0, "s", min=0, open_min=True),
+        "scale": _num("Run-time multiplier of the case's flow (lambda sweeps scale w by it).", 1.0, "", min=0),
+    },
+    "transport": {
+        "D": _num("Diffusion of m (drift uncertainty). init writes it to constant/transportProperties as DT, which "
+                  "a run reads; `run --set transport.D=...` overrides it for that run (0: no compensation). "
+                  "null: from drift_error.", None, "m^2/s", min=0, nullable=True),
+        "drift_error": Key("any", None, "Used when D is null: {e: drift error per axis (m), t: after this time (s)}; "
+                           "DT = e^2 / (2 t). Neither: D = 0.", nullable=True),
+        "substeps": Key("int", None, "Transport substeps per control period, at least (more are taken where stability "
+                        "needs them); null: the scheme's own, 10 for linear (the paper's) and 1 for weno5.",
+                        min=1, max=10000, nullable=True),
+        "scheme": Key("str", "auto", "Transport scheme of m: 'weno5' (finite volumes, fifth-order WENO-Z, SSP-RK3, "
+                      "positive; needs a lattice of square cells, as the templates'), 'linear' (finite volumes, limited "
+                      "linear upwind, Heun: OpenFOAM's linearUpwind, any polyMesh), 'particles' (weighted particles "
+                      "along the flow, the method of characteristics: no numerical diffusion; lattices), 'auto' (weno5 "
+                      "where the mesh allows it, else linear).",
+                      choices=("auto", "weno5", "linear", "particles")),
+        "particles_per_cell": Key("int", 4, "particles: particles per cell of m0 > 0 (a square number: k x k per cell).",
+                                  min=1, max=10000),
+    },
+    "targets": {
+        "count": Key("int", 1000, "Number of simulated targets.", min=0, max=10_000_000),
+        "seed": Key("int", 1, "Seed of the targets' draws (positions, drift errors, detections).", min=0),
+        "sigma": _num("Brownian drift error of each target per control step (standard deviation per axis).", 0.0, "m", min=0),
+        "coordinates": Key("str", "xy", "Units of area centres and polygons: 'xy' (metres, case frame) or 'lonlat' "
+                           "(WGS84 degrees, projected with domain.crs).", choices=("xy", "lonlat")),
+        "source": Key("str", "areas", "Where m0 and the targets come from: 'areas' (targets.areas) or 'opendrift' "
+                      "(the particles of an OpenDrift/Leeway trajectory file, targets.file, at targets.time).",
+                      choices=("areas", "opendrift")),
+        "file": Key("str", None, "opendrift: CF trajectory file (lon, lat by trajectory and time); init copies it "
+                    "into constant/.", nullable=True),
+        "time": Key("time", None, "opendrift: the time whose particles become the targets and m0 (ISO 8601, UTC); "
+                    "null: mission.loss_time + mission.delay (the search start).", nullable=True),
+        "bandwidth": _num("opendrift: kernel bandwidth of m0 (Gaussian, per axis); null: Silverman's rule per axis, "
+                          "at least one FVM cell.", None, "m", min=0, open_min=True, nullable=True),
+        "areas": Items({
+            "kind": Key("str", "uniform", "'gaussian' (normal around centre) or 'uniform' (polygon, or disc).",
+                        choices=("gaussian", "uniform")),
+            "weight": _num("Share of m0 and of the targets in this area (weights are normalised).", 1.0, "", min=0,
+                           open_min=True),
+            "centre": Key("point", None, "gaussian / disc: centre.", "m or deg", nullable=True),
+            "sigma": Key("point", None, "gaussian: standard deviations along x and y.", "m", nullable=True),
+            "radius": _num("gaussian: truncation radius (0 = 3 sigma); uniform disc: radius.", 0.0, "m", min=0),
+            "polygon": Key("polygon", None, "uniform: corners of the area.", "m or deg", nullable=True),
+            "geojson": Key("any", None, "uniform: instead of polygon, the path of a GeoJSON file with a Polygon or "
+                           "MultiPolygon (lon/lat); init stores the geometry it read here.", "deg", nullable=True),
+        }, [], "The areas where the targets were lost: m0 is their mixture density, the targets are drawn from it."),
+    },
+    "agents": {
+        "count": Key("int", 3, "Number of UAVs.", min=1, max=1000),
+        "speed": _num("Constant flight speed v.", 0.015, "m/s", min=0, open_min=True),
+        "min_turn_radius": _num("Minimal turning radius R_min (omega_max = v / R_min).", 0.01, "m", min=0, open_min=True),
+        "clearance": _num("Clearance delta kept from coast, obstacles and other agents.", 0.01, "m", min=0),
+        "start": Key("any", None, "Start states [[x, y, heading_deg], ...] (case frame, heading counter-clockwise from +x); "
+                     "null: spread along the base or the domain's lower edge.", nullable=True),
+        "sensor": {
+            "kind": Key("str", "gaussian", "'gaussian' (circular, cavity) or 'camera' (rectangular footprint, Unije).",
+                        choices=("gaussian", "camera")),
+            "mu": _num("Detection probability in one flyover.", 0.8, "", min=0, max=1, open_min=True),
+            "sigma": _num("gaussian: standard deviation of the sensing rate.", 0.015, "m", min=0, open_min=True),
+            "radius": _num("gaussian: detection radius (rate is zero beyond).", 0.015, "m", min=0, open_min=True),
+            "width": _num("camera: footprint width (across the heading).", 160.0, "m", min=0, open_min=True),
+            "length": _num("camera: footprint length (along the heading).", 90.0, "m", min=0, open_min=True),
+        },
+    },
+    "control": {
+        "dt": _num("Control period (sensing, potential, motion).", 0.2, "s", min=0, open_min=True),
+        "alpha": _num("HEDAC alpha: global (large) versus local (small) exploration.", 0.05, "m^2", min=0, open_min=True),
+        "duration": _num("Search end time T (from the loss of the targets, t = 0).", 900.0, "s", min=0, open_min=True),
+        "method": Key("str", "dynamic", "'dynamic' (m advected and diffused, the paper's) or 'static' (baseline).",
+                      choices=("dynamic", "static")),
+        "projection": Key("str", "nearest", "FVM cells to FEM nodes for the potential.",
+                          choices=("nearest", "linear", "conservative")),
+        "write_interval": _num("Time between written time directories (controlDict writeInterval).", 100.0, "s",
+                               min=0, open_min=True),
+    },
+    "mission": {
+        "delay": _num("Time from the loss of the targets to the start of the search.", 0.0, "s", min=0),
+        "flights": Key("int", 1, "Number of flights (one battery each).", min=1, max=1000),
+        "endurance": _num("Flight time of one battery; 0 = the whole search is one flight.", 0.0, "s", min=0),
+        "break": _num("Time between flights (return, battery change).", 0.0, "s", min=0),
+        "base": Key("place", None, "Take-off and landing point (domain coordinates: m, or lon/lat for geojson), "
+                    "or the path of a GeoJSON file with a Point (lon/lat), which init reads into the point.",
+                    "m or deg", nullable=True),
+        "loss_time": Key("time", None, "When the targets were lost (t = 0), ISO 8601, UTC; null: the first time of "
+                         "targets.file or flow.file (init writes it here) or, without files, unknown.", nullable=True),
+        "return_to_base": Key("bool", False, "Fly back so as to land within the endurance (searching on the way)."),
+        "schedule": Key("any", None, "Instead of delay/flights/endurance/break: the flights as a list of "
+                        "[take-off, landing] times from the loss of the targets.", "s"),
+    },
+}
+
+
+def _describe(key: Key) -> str:
+    if key.choices:
+        return "one of " + ", ".join(map(str, key.choices))
+    base = {"float": "a number", "int": "an integer", "str": "a string", "bool": "true or false",
+            "point": "a pair [x, y] of numbers", "polygon": "a list of at least 3 [x, y] points",
+            "time": "an ISO 8601 date-time", "place": "a pair [x, y] of numbers or a GeoJSON file",
+            "any": "a value"}[key.kind]
+    lims = []
+    if key.min is not None:
+        lims.append(("> " if key.open_min else ">= ") + f"{key.min:g}")
+    if key.max is not None:
+        lims.append(f"<= {key.max:g}")
+    text = base + (" " + " and ".join(lims) if lims else "")
+    return text + (" or null" if key.nullable else "")
+
+
+_FLOAT = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _check_value(key: Key, value: Any, where: str) -> Any:
+    if value is None:
+        if key.nullable or key.default is None:
+            return None
+        raise SettingsError(f"{where}: must be {_describe(key)}, got null")
+    k = key.kind
+    ok = True
+    if k == "float":
+        if isinstance(value, str) and _FLOAT.match(value.strip()):
+            value = float(value)  # YAML 1.1 reads 1e-6 (no dot) as a string
+        ok = _is_number(value)
+        value = float(value) if ok else value
+    elif k == "int":
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    elif k == "str":
+        ok = isinstance(value, str)
+    elif k == "bool":
+        ok = isinstance(value, bool)
+    elif k == "point" or (k == "place" and not isinstance(value, str)):
+        ok = isinstance(value, (list, tuple)) and len(value) == 2 and all(_is_number(v) for v in value)
+        value = [float(v) for v in value] if ok else value
+    elif k == "place":
+        ok = bool(value.strip())
+    elif k == "time":
+        try:
+            value = parse_iso(value)
+        except ValueError:
+            ok = False
+    elif k == "polygon":
+        ok = (isinstance(value, (list, tuple)) and len(value) >= 3 and
+              all(isinstance(p, (list, tuple)) and len(p) == 2 and all(_is_number(v) for v in p) for p in value))
+        value = [[float(v) for v in p] for p in value] if ok else value
+    if not ok:
+        raise SettingsError(f"{where}: must be {_describe(key)}, got {value!r}")
+    if key.choices and value not in key.choices:
+        raise SettingsError(f"{where}: must be {_describe(key)}, got {value!r}")
+    if k in ("float", "int"):
+        if key.min is not None and (value < key.min or (key.open_min and value == key.min)):
+            raise SettingsError(f"{where}: must be {_describe(key)}, got {value!r}")
+        if key.max is not None and value > key.max:
+            raise SettingsError(f"{where}: must be {_describe(key)}, got {value!r}")
+    return value
+
+
+def _validate(schema: dict, data: Any, prefix: str, source: str) -> dict:
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        where = f"{source}: {prefix.rstrip('.')}" if prefix else source
+        raise SettingsError(f"{where}: must be a mapping of keys, got {data!r}")
+    unknown = [k for k in data if k not in schema]
+    if unknown:
+        allowed = ", ".join(schema)
+        raise SettingsError(f"{source}: unknown key {prefix}{unknown[0]} (allowed here: {allowed})")
+    out: dict = {}
+    for name, spec in schema.items():
+        where = f"{source}: {prefix}{name}"
+        if isinstance(spec, dict):
+            out[name] = _validate(spec, data.get(name), f"{prefix}{name}.", source)
+        elif isinstance(spec, Items):
+            items = data.get(name, copy.deepcopy(spec.default))
+            if not isinstance(items, list):
+                raise SettingsError(f"{where}: must be a list of mappings, got {items!r}")
+            out[name] = [_validate(spec.schema, it, f"{prefix}{name}.{i}.", source) for i, it in enumerate(items)]
+        else:
+            value = data.get(name, copy.deepcopy(spec.default))
+            out[name] = _check_value(spec, value, where)
+    return out
+
+
+def _find_file(text: str, where: str, folder: Path | None) -> Path:
+    """A file named in the set-up: absolute (~ expanded), or relative to the current folder, or to `folder`."""
+    path = Path(text).expanduser()
+    if not path.is_absolute() and not path.is_file() and folder is not None and (folder / path).is_file():
+        path = folder / path
+    if not path.is_file():
+        raise SettingsError(f"{where}: {path}: file is missing")
+    return path
+
+
+def _resolve_base_file(text: str, where: str, folder: Path | None) -> list[float]:
+    """mission.base given as a GeoJSON Point file: its [lon, lat]."""
+    from ergosearch.domain.geojson import read_geojson_point
+
+    path = _find_file(text, where, folder)
+    try:
+        return list(read_geojson_point(path))
+    except ValueError as exc:
+        raise SettingsError(f"{where}: {exc}") from None
+
+
+def _resolve_area_file(a: dict, where: str, folder: Path | None) -> None:
+    """targets.areas[i].geojson: a file path is replaced by the geometry it holds (a GeoJSON mapping)."""
+    from ergosearch.domain.geojson import area_from_mapping, geometry_mapping, read_geojson_area
+
+    if a["kind"] != "uniform":
+        raise SettingsError(f"{where}.geojson: only a uniform area takes a GeoJSON polygon (kind is {a['kind']})")
+    if a["polygon"] is not None:
+        raise SettingsError(f"{where}: give polygon or geojson, not both")
+    g = a["geojson"]
+    path = _find_file(g, f"{where}.geojson", folder) if isinstance(g, str) else None
+    try:
+        if path is not None:
+            a["geojson"] = geometry_mapping(read_geojson_area(path))
+        else:
+            area_from_mapping(g, f"{where}.geojson")
+    except ValueError as exc:
+        raise SettingsError(str(exc) if path is None else f"{where}.geojson: {exc}") from None
+
+
+def _cross_check(s: dict, source: str, folder: Path | None = None) -> None:
+    d = s["domain"]
+    if d["kind"] == "geojson" and (not isinstance(d["bbox"], list) or len(d["bbox"]) != 4
+                                   or not all(_is_number(v) for v in d["bbox"])
+                                   or not (d["bbox"][0] < d["bbox"][2] and d["bbox"][1] < d["bbox"][3])):
+        raise SettingsError(f"{source}: domain.bbox: must be [lon_min, lat_min, lon_max, lat_max] with min < max, "
+                            f"got {d['bbox']!r}")
+    if d["kind"] == "rectangle":
+        if not (d["size"][0] > 0 and d["size"][1] > 0):
+            raise SettingsError(f"{source}: domain.size: width and height must be > 0, got {d['size']!r}")
+        obs = d["obstacles"]
+        if not isinstance(obs, list):
+            raise SettingsError(f"{source}: domain.obstacles: must be a list of polygons, got {obs!r}")
+        for i, poly in enumerate(obs):
+            _check_value(Key("polygon", None, ""), poly, f"{source}: domain.obstacles.{i}")
+    t = s["transport"]
+    de = t["drift_error"]
+    if de is not None:
+        if not (isinstance(de, dict) and set(de) == {"e", "t"} and _is_number(de["e"]) and _is_number(de["t"])
+                and de["e"] >= 0 and de["t"] > 0):
+            raise SettingsError(f"{source}: transport.drift_error: must be {{e: metres >= 0, t: seconds > 0}}, got {de!r}")
+    f = s["flow"]
+    if f["kind"] == "netcdf" and not f["file"]:
+        raise SettingsError(f"{source}: flow.file: flow.kind netcdf needs the path of a CF-netCDF current file")
+    tg = s["targets"]
+    if tg["source"] == "opendrift" and not tg["file"]:
+        raise SettingsError(f"{source}: targets.file: targets.source opendrift needs the path of an OpenDrift "
+                            "trajectory file")
+    for i, a in enumerate(s["targets"]["areas"]):
+        where = f"{source}: targets.areas.{i}"
+        if a["geojson"] is not None:
+            _resolve_area_file(a, where, folder)
+        if a["kind"] == "gaussian" and (a["centre"] is None or a["sigma"] is None):
+            raise SettingsError(f"{where}: a gaussian area needs centre and sigma")
+        if a["kind"] == "gaussian" and min(a["sigma"]) <= 0:
+            raise SettingsError(f"{where}.sigma: must be > 0, got {a['sigma']!r}")
+        if a["kind"] == "uniform" and a["polygon"] is None and a["geojson"] is None \
+                and (a["centre"] is None or a["radius"] <= 0):
+            raise SettingsError(f"{where}: a uniform area needs a polygon, a geojson file, or a centre and radius > 0")
+    ag = s["agents"]
+    if ag["start"] is not None:
+        st = ag["start"]
+        if not (isinstance(st, list) and len(st) == ag["count"] and all(
+                isinstance(p, list) and len(p) == 3 and all(_is_number(v) for v in p) for p in st)):
+            raise SettingsError(f"{source}: agents.start: must be null or {ag['count']} triples [x, y, heading_deg] "
+                                f"(one per agent), got {st!r}")
+    c = s["control"]
+    if c["duration"] < c["dt"]:
+        raise SettingsError(f"{source}: control.duration: must be >= control.dt ({c['dt']:g} s), got {c['duration']:g}")
+    m = s["mission"]
+    if isinstance(m["base"], str):
+        m["base"] = _resolve_base_file(m["base"], f"{source}: mission.base", folder)
+    if m["flights"] > 1 and m["endurance"] <= 0:
+        raise SettingsError(f"{source}: mission.endurance: must be > 0 s when mission.flights > 1")
+    if m["schedule"] is not None:
+        sch = m["schedule"]
+        if not (isinstance(sch, list) and sch):
+            raise SettingsError(f"{source}: mission.schedule: must be null or a list of [take-off, landing] times "
+                                f"(s), got {sch!r}")
+        previous = -math.inf
+        for i, f in enumerate(sch):
+            where = f"{source}: mission.schedule.{i}"
+            if not (isinstance(f, list) and len(f) == 2 and all(_is_number(v) for v in f)):
+                raise SettingsError(f"{where}: must be a pair [take-off, landing] of times (s), got {f!r}")
+            if f[1] <= f[0]:
+                raise SettingsError(f"{where}: the flight lands (t = {f[1]:g} s) before it takes off (t = {f[0]:g} s)")
+            if f[0] < 0 or f[0] < previous:
+                raise SettingsError(f"{where}: take-off at t = {f[0]:g} s must be >= 0 and not before the previous "
+                                    f"landing (t = {previous:g} s)")
+            previous = f[1]
+        m["schedule"] = [[float(a), float(b)] for a, b in sch]
+
+
+def validate(data: Any, source: str = "search set-up", folder: str | Path | None = None) -> dict:
+    """Validate a set-up mapping, fill defaults; raise SettingsError naming source and key.
+
+    The file forms are read here: a `mission.base` that is a GeoJSON file becomes its [lon, lat]
+    point, a `targets.areas[i].geojson` file becomes the geometry mapping it holds. Their paths
+    are absolute, or relative to the current folder, or else to `folder`."""
+    out = _validate(SCHEMA, data, "", source)
+    _cross_check(out, source, Path(folder) if folder is not None else None)
+    return out
+
+
+def load(path: str | Path) -> dict:
+    """Read and validate a set-up YAML file."""
+    path = Path(path)
+    if not path.is_file():
+        raise SettingsError(f"{path}: file is missing")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        line = f" at line {mark.line + 1}" if mark else ""
+        raise SettingsError(f"{path}: not valid YAML{line} ({getattr(exc, 'problem', exc)})") from None
+    return validate(data, str(path), path.parent)
+
+
+def apply_overrides(data: dict, overrides: list[str], source: str = "--set") -> dict:
+    """Apply `key.sub=value` overrides (value parsed as YAML) to a raw set-up mapping (a copy)."""
+    out = copy.deepcopy(data)
+    for item in overrides:
+        if "=" not in item:
+            raise SettingsError(f"{source} {item!r}: expected key=value, e.g. agents.count=4")
+        key, text = item.split("=", 1)
+        key = key.strip()
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError:
+            value = text
+        parts = key.split(".")
+        node: Any = out
+        spec: Any = SCHEMA
+        for i, part in enumerate(parts):
+            last = i == len(parts) - 1
+            if isinstance(spec, Items):
+                if not part.isdigit() or not isinstance(node, list) or int(part) >= len(node):
+                    raise SettingsError(f"{source} {key}: {'.'.join(parts[:i])} has {len(node) if isinstance(node, list) else 0} "
+                                        f"entries; use an index 0..{max(0, len(node) - 1) if isinstance(node, list) else 0}")
+                spec = spec.schema
+                idx = int(part)
+                if last:
+                    raise SettingsError(f"{source} {key}: set a key inside the entry, e.g. {key}.weight=2")
+                node = node[idx]
+                continue
+            if not isinstance(spec, dict) or part not in spec:
+                allowed = ", ".join(spec) if isinstance(spec, dict) else "none"
+                raise SettingsError(f"{source} {key}: unknown key {part!r} (allowed here: {allowed})")
+            spec = spec[part]
+            if last:
+                if isinstance(spec, (dict, Items)) and not isinstance(value, (dict, list)):
+                    raise SettingsError(f"{source} {key}: is a section; set one of its keys")
+                node[part] = value
+            else:
+                if isinstance(spec, Items):
+                    node = node.setdefault(part, [])
+                else:
+                    node = node.setdefault(part, {})
+                    if not isinstance(node, dict):
+                        raise SettingsError(f"{source} {key}: {part} is not a section")
+    return out
+
+
+def dump(settings: dict, header: str = "") -> str:
+    """The set-up as commented YAML text."""
+    text = yaml.safe_dump(settings, sort_keys=False, default_flow_style=None, width=100)
+    return header + text
+
+
+def keys_table() -> str:
+    """A Markdown table of every key: name, type/allowed values, default, unit, meaning."""
+    rows = ["| key | allowed | default | unit | meaning |", "|---|---|---|---|---|"]
+
+    def walk(schema: dict, prefix: str) -> None:
+        for name, spec in schema.items():
+            if isinstance(spec, dict):
+                walk(spec, f"{prefix}{name}.")
+            elif isinstance(spec, Items):
+                rows.append(f"| `{prefix}{name}` | a list of entries | `[]` | | {spec.doc} |")
+                walk(spec.schema, f"{prefix}{name}[i].")
+            else:
+                dflt = "null" if spec.default is None else yaml.safe_dump(spec.default, default_flow_style=True).strip()
+                dflt = dflt.removesuffix("...").strip()
+                rows.append(f"| `{prefix}{name}` | {_describe(spec)} | `{dflt}` | {spec.unit} | {spec.doc} |")
+
+    walk(SCHEMA, "")
+    return "\n".join(rows)

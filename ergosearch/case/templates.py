@@ -1,0 +1,36 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The templates a case is made from (`templates/<name>/template.yaml` and its data files).
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+import yaml
+
+from ergosearch.case.settings import SettingsError
+
+__all__ = ["TEMPLATES", "template_dir", "template_settings"]
+
+
+TEMPLATES = ("cavity", "unije")
+
+
+def template_dir(name: str) -> Path:
+    """The folder of a template, from the installed package or from the source checkout."""
+    if name not in TEMPLATES:
+        raise SettingsError(f"unknown template {name!r} (available: {', '.join(TEMPLATES)})")
+    packaged = Path(str(resources.files("ergosearch"))) / "templates" / name
+    if packaged.is_dir():
+        return packaged
+    return Path(__file__).resolve().parents[2] / "templates" / name
+
+
+def template_settings(name: str) -> dict:
+    """The raw (unvalidated) set-up mapping of a template."""
+    path = template_dir(name) / "template.yaml"
+    try:
+        return yaml.safe_load(path.read_text()) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise SettingsError(f"{path}: template cannot be read ({exc})") from None

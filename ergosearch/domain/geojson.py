@@ -1,0 +1,166 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""A base or a search area from a GeoJSON file (RFC 7946: WGS84 [lon, lat] in degrees).
+
+- `read_geojson_point(path)`: the one Point of a file (a bare geometry, a Feature, or a
+  FeatureCollection / GeometryCollection holding exactly one Point) as (lon, lat).
+- `read_geojson_area(path)`: the union of every Polygon and MultiPolygon in a file, holes kept,
+  as a shapely geometry in lon/lat.
+- `geometry_mapping(geom)` / `area_from_mapping(mapping, where)`: the plain (YAML-safe) GeoJSON
+  geometry mapping of an area and back; `ergosearch init` stores a search area read from a file
+  in the set-up this way, so the case needs no path.
+
+The coordinates are returned as given: for a `rectangle` domain (no projection) they are taken
+as metres of the case frame. Errors are ValueError naming the file and what was expected.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import shapely
+import shapely.geometry
+
+__all__ = ["read_geojson_point", "read_geojson_area", "geometry_mapping", "area_from_mapping", "read_land",
+           "polygons_of"]
+
+
+def _load(path: Path, what: str) -> Any:
+    if not path.is_file():
+        raise ValueError(f"{path}: GeoJSON file is missing (expected {what})")
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not valid JSON ({exc.msg}, line {exc.lineno}); expected GeoJSON with {what}") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not valid JSON (not UTF-8 text); expected GeoJSON with {what}") from None
+
+
+def _geometries(data: Any) -> list[dict]:
+    """Every geometry mapping in a GeoJSON object (Features, collections walked)."""
+    if not isinstance(data, dict):
+        return []
+    kind = data.get("type")
+    if kind == "FeatureCollection":
+        return [g for f in data.get("features") or [] for g in _geometries(f)]
+    if kind == "Feature":
+        return _geometries(data.get("geometry"))
+    if kind == "GeometryCollection":
+        return [g for sub in data.get("geometries") or [] for g in _geometries(sub)]
+    return [data] if isinstance(kind, str) else []
+
+
+def _kinds(geoms: list[dict]) -> str:
+    kinds = sorted({str(g.get("type")) for g in geoms})
+    return ", ".join(kinds) if kinds else "no geometry"
+
+
+def read_geojson_point(path: str | Path) -> tuple[float, float]:
+    """(lon, lat) in degrees of the single Point in a GeoJSON file."""
+    path = Path(path).expanduser()
+    what = "one Point [lon, lat]"
+    geoms = _geometries(_load(path, what))
+    points = [g for g in geoms if g.get("type") == "Point"]
+    if len(points) != 1:
+        raise ValueError(f"{path}: expected GeoJSON with {what}, found {len(points)} Point(s) (geometries: {_kinds(geoms)})")
+    c = points[0].get("coordinates")
+    if not (isinstance(c, list) and len(c) >= 2 and all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                         for v in c[:2])):
+        raise ValueError(f"{path}: the Point's coordinates must be [lon, lat] numbers, got {c!r}")
+    lon, lat = float(c[0]), float(c[1])
+    if not (abs(lon) < float("inf") and abs(lat) < float("inf")):
+        raise ValueError(f"{path}: the Point's coordinates must be finite, got {c!r}")
+    return lon, lat
+
+
+def area_from_mapping(mapping: Any, where: str) -> shapely.Geometry:
+    """A valid (Multi)Polygon with positive area from a GeoJSON geometry mapping; `where` names it in errors."""
+    if not (isinstance(mapping, dict) and mapping.get("type") in ("Polygon", "MultiPolygon")):
+        got = mapping.get("type") if isinstance(mapping, dict) else type(mapping).__name__
+        raise ValueError(f"{where}: expected a GeoJSON Polygon or MultiPolygon, got {got!r}")
+    try:
+        geom = shapely.geometry.shape(mapping)
+    except Exception as exc:  # shapely raises several types on bad coordinates
+        raise ValueError(f"{where}: malformed {mapping.get('type')} ({exc})") from None
+    if not geom.is_valid:
+        raise ValueError(f"{where}: the {mapping.get('type')} is not valid ({shapely.is_valid_reason(geom)})")
+    if geom.area <= 0:
+        raise ValueError(f"{where}: the {mapping.get('type')} has no area")
+    return geom
+
+
+def read_geojson_area(path: str | Path) -> shapely.Geometry:
+    """The union of the Polygons and MultiPolygons of a GeoJSON file (lon/lat degrees, holes kept)."""
+    path = Path(path).expanduser()
+    what = "a Polygon or MultiPolygon search area"
+    geoms = _geometries(_load(path, what))
+    polys = [g for g in geoms if g.get("type") in ("Polygon", "MultiPolygon")]
+    if not polys:
+        raise ValueError(f"{path}: expected GeoJSON with {what}, found {_kinds(geoms)}")
+    parts = [area_from_mapping(g, f"{path}: geometry {i}") for i, g in enumerate(polys)]
+    return shapely.union_all(parts) if len(parts) > 1 else parts[0]
+
+
+def _lists(obj: Any) -> Any:
+    if isinstance(obj, (list, tuple)):
+        return [_lists(v) for v in obj]
+    return float(obj) if isinstance(obj, (int, float)) else obj
+
+
+def geometry_mapping(geom: shapely.Geometry) -> dict:
+    """The GeoJSON geometry mapping of a (Multi)Polygon with plain lists (safe to dump as YAML/JSON)."""
+    m = shapely.geometry.mapping(geom)
+    return {"type": m["type"], "coordinates": _lists(m["coordinates"])}
+
+
+def polygons_of(geom) -> list[shapely.Polygon]:
+    """The non-empty polygons of any shapely geometry."""
+    if geom.is_empty:
+        return []
+    if isinstance(geom, shapely.Polygon):
+        return [geom]
+    if hasattr(geom, "geoms"):
+        return [p for g in geom.geoms for p in polygons_of(g)]
+    return []
+
+
+def _land_geometries(data, where: str) -> list[dict]:
+    """Geometry dicts of land features in a GeoJSON object (gshhs_level >= 2 skipped)."""
+    if not isinstance(data, dict):
+        raise ValueError(f"{where}: top level is not a GeoJSON object")
+    kind = data.get("type")
+    if kind == "FeatureCollection":
+        feats = data.get("features")
+        if not isinstance(feats, list):
+            raise ValueError(f"{where}: FeatureCollection without a 'features' list")
+        return [g for f in feats for g in _land_geometries(f, where)]
+    if kind == "Feature":
+        props = data.get("properties") or {}
+        level = props.get("gshhs_level") if isinstance(props, dict) else None
+        if isinstance(level, (int, float)) and level >= 2:
+            return []
+        geom = data.get("geometry")
+        return _land_geometries(geom, where) if geom else []
+    if kind == "GeometryCollection":
+        return [g for sub in data.get("geometries", []) for g in _land_geometries(sub, where)]
+    return [data]
+
+
+def read_land(path: Path) -> list[shapely.Polygon]:
+    """Land polygons (lon/lat, lakes filled) from a GeoJSON file."""
+    data = _load(path, "land polygons")
+    land = []
+    for i, gdict in enumerate(_land_geometries(data, str(path))):
+        if not isinstance(gdict, dict) or gdict.get("type") not in ("Polygon", "MultiPolygon"):
+            continue
+        try:
+            geom = shapely.geometry.shape(gdict)
+        except Exception as exc:  # shapely raises several types on bad coordinates
+            raise ValueError(f"{path}: geometry {i}: malformed {gdict.get('type')} ({exc})") from None
+        for poly in polygons_of(geom):
+            filled = shapely.Polygon(poly.exterior)  # holes in land are lakes: fill them
+            land.extend(polygons_of(filled if filled.is_valid else shapely.make_valid(filled)))
+    if not land:
+        raise ValueError(f"{path}: holds no Polygon or MultiPolygon land geometry")
+    return land

@@ -1,0 +1,192 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Targets and m0 from an OpenDrift / Leeway trajectory file.
+
+OpenDrift writes CF trajectory files (featureType trajectory): dimensions (trajectory, time),
+variables `lon`, `lat` (trajectory, time) in degrees, `status` (0 = active; its flag_meanings
+name the others: stranded, ...), and fill values (NaN once xarray has decoded them) where an
+element is not yet seeded or already deactivated. xarray decodes the CF time axis.
+
+- `read_particles(path, when)`: the particles active at a date-time: the positions at that
+  output time, or linearly interpolated between the two output times around it. A particle
+  counts only where it has a position and is active at the output times used.
+- `in_water(particles, domain)`: their positions in the case frame (m), without those on land
+  or outside the domain box, with the counts dropped.
+- `kde_density(xy, cells, areas, bandwidth)`: m0 on the cells, a Gaussian kernel density
+  estimate of the particles (product kernel, bandwidth per axis, truncated at 4 bandwidths),
+  evaluated at the cell centres, restricted to the water cells and normalised to
+  sum(m0 * A) = 1 (1/m^2, >= 0). `silverman_bandwidth` is the default bandwidth: Silverman's
+  rule for two dimensions, h = sigma * n^(-1/6) per axis with the robust sigma
+  min(std, IQR / 1.349), and never below one cell.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import shapely
+from scipy.spatial import cKDTree
+
+from ergosearch.domain.epoch import iso, seconds_since
+from ergosearch.io.foamio import CaseFileError
+from ergosearch.io.netcdf import open_netcdf
+from ergosearch.domain.geometry import Domain
+
+__all__ = ["DriftParticles", "read_particles", "first_time", "in_water", "kde_density", "silverman_bandwidth",
+           "KERNEL_CUTOFF"]
+
+KERNEL_CUTOFF = 4.0  # the kernel is truncated at this many bandwidths
+_TIME_TOL = 1e-3     # s: a requested time this close to an output time takes that time's positions
+
+
+@dataclass
+class DriftParticles:
+    """Active particles at `time`: lon, lat (P,) deg; n_total trajectories in the file, n_inactive
+    of them without an active position at that time."""
+
+    path: Path
+    lon: np.ndarray
+    lat: np.ndarray
+    time: np.datetime64
+    n_total: int
+    n_inactive: int
+
+
+def _open(path: Path):
+    return open_netcdf(path, "trajectory file", "targets.file")
+
+
+def _find(ds, names: tuple[str, ...], standard_name: str):
+    for n in names:
+        if n in ds.variables:
+            return ds[n]
+    for n, v in ds.variables.items():
+        if str(v.attrs.get("standard_name", "")) == standard_name and v.ndim == 2:
+            return v
+    return None
+
+
+def _times(ds, dim: str, path: Path) -> np.ndarray:
+    if dim not in ds.variables:
+        raise CaseFileError(f"{path}: no '{dim}' coordinate: the output times of the trajectories are unknown")
+    vals = np.asarray(ds[dim].values)
+    if np.issubdtype(vals.dtype, np.datetime64):
+        return vals.astype("datetime64[ns]")
+    units = str(ds[dim].attrs.get("units", "no units"))
+    raise CaseFileError(f"{path}: the time axis could not be decoded as CF time ({units!r})")
+
+
+def _layout(ds, path: Path):
+    lon, lat = _find(ds, ("lon", "longitude"), "longitude"), _find(ds, ("lat", "latitude"), "latitude")
+    if lon is None or lat is None:
+        have = ", ".join(map(str, ds.data_vars)) or "none"
+        raise CaseFileError(f"{path}: no lon/lat variables (looked for lon/longitude and lat/latitude, or standard_name "
+                            f"longitude/latitude, by trajectory and time); the file has: {have}")
+    if lon.ndim != 2 or lon.dims != lat.dims:
+        raise CaseFileError(f"{path}: lon and lat must both be (trajectory, time), got {lon.dims} and {lat.dims}")
+    tdim = "time" if "time" in lon.dims else next((d for d in lon.dims if d in ds.variables
+                                                   and np.issubdtype(ds[d].dtype, np.datetime64)), None)
+    if tdim is None:
+        raise CaseFileError(f"{path}: lon/lat have no time dimension (dims {lon.dims})")
+    pdim = next(d for d in lon.dims if d != tdim)
+    return lon, lat, tdim, pdim
+
+
+def first_time(path: str | Path) -> np.datetime64:
+    """The first output time of a trajectory file (its seeding time, for OpenDrift), datetime64 UTC."""
+    path = Path(path)
+    ds = _open(path)
+    try:
+        _, _, tdim, _ = _layout(ds, path)
+        return _times(ds, tdim, path)[0]
+    finally:
+        ds.close()
+
+
+def _active_value(status) -> float:
+    meanings = str(status.attrs.get("flag_meanings", "")).split()
+    values = np.atleast_1d(status.attrs.get("flag_values", []))
+    if "active" in meanings and len(values) == len(meanings):
+        return float(values[meanings.index("active")])
+    return 0.0
+
+
+def read_particles(path: str | Path, when: np.datetime64) -> DriftParticles:
+    """The particles active at `when` (datetime64, UTC): positions at that output time, or linear in
+    time between the two around it. CaseFileError if `when` is outside the file's times."""
+    path = Path(path)
+    ds = _open(path)
+    try:
+        lon_v, lat_v, tdim, pdim = _layout(ds, path)
+        times = _times(ds, tdim, path)
+        lon = np.asarray(lon_v.transpose(pdim, tdim).values, dtype=float)
+        lat = np.asarray(lat_v.transpose(pdim, tdim).values, dtype=float)
+        status = ds["status"] if "status" in ds.variables and ds["status"].dims == lon_v.dims else None
+        active = np.isfinite(lon) & np.isfinite(lat) & (np.abs(lat) <= 90) & (np.abs(lon) <= 360)
+        if status is not None:
+            st = np.asarray(status.transpose(pdim, tdim).values, dtype=float)
+            active &= st == _active_value(status)
+    finally:
+        ds.close()
+    when = np.datetime64(when, "ns")
+    t = seconds_since(times, when)  # output times relative to `when`, s
+    if t[0] > _TIME_TOL or t[-1] < -_TIME_TOL:
+        raise CaseFileError(f"{path}: the trajectories cover {iso(times[0])} to {iso(times[-1])}, but the targets "
+                            f"are wanted at {iso(when)} (targets.time, or mission.loss_time + mission.delay)")
+    near = int(np.argmin(np.abs(t)))
+    if abs(t[near]) <= _TIME_TOL:
+        ok = active[:, near]
+        plon, plat = lon[ok, near], lat[ok, near]
+    else:
+        k = int(np.searchsorted(t, 0.0))  # t[k-1] < 0 < t[k]
+        w = -t[k - 1] / (t[k] - t[k - 1])
+        ok = active[:, k - 1] & active[:, k]
+        plon = (1 - w) * lon[ok, k - 1] + w * lon[ok, k]
+        plat = (1 - w) * lat[ok, k - 1] + w * lat[ok, k]
+    return DriftParticles(path=path, lon=plon, lat=plat, time=when, n_total=len(lon), n_inactive=int(len(lon) - ok.sum()))
+
+
+def in_water(p: DriftParticles, domain: Domain) -> tuple[np.ndarray, int, int]:
+    """Positions (K,2) m in the case frame of the particles in the water; and the numbers dropped
+    on land (inside the domain box) and outside the box."""
+    x, y = domain.projection.to_xy(p.lon, p.lat)
+    inside = shapely.contains_xy(domain.outer, x, y)
+    wet = inside & shapely.contains_xy(domain.water, x, y)
+    return np.column_stack([x[wet], y[wet]]), int(np.count_nonzero(inside & ~wet)), int(np.count_nonzero(~inside))
+
+
+def silverman_bandwidth(xy: np.ndarray, floor: float) -> tuple[float, float]:
+    """Per-axis bandwidth (m) of a 2-D Gaussian KDE: Silverman's rule sigma * n^(-1/6) with the robust
+    sigma = min(std, IQR / 1.349) (std where the IQR is 0), at least `floor` m."""
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    n = len(xy)
+    out = []
+    for k in range(2):
+        v = xy[:, k]
+        sd = float(np.std(v, ddof=1)) if n > 1 else 0.0
+        iqr = float(np.subtract(*np.percentile(v, [75, 25]))) / 1.349 if n > 1 else 0.0
+        sigma = min(sd, iqr) if iqr > 0 else sd
+        out.append(max(sigma * n ** (-1.0 / 6.0), floor))
+    return out[0], out[1]
+
+
+def kde_density(xy: np.ndarray, cells: np.ndarray, cell_areas: np.ndarray, bandwidth: tuple[float, float],
+                where: str = "targets.file") -> np.ndarray:
+    """m0 (C,) 1/m^2 at cell centres (C,2) m: Gaussian KDE of the points (P,2) m with bandwidth (hx, hy) m,
+    truncated at KERNEL_CUTOFF bandwidths, normalised so that sum(m0 * cell_areas) = 1."""
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    hx, hy = (float(b) for b in bandwidth)
+    scale = np.array([1.0 / hx, 1.0 / hy])
+    tree = cKDTree(np.asarray(cells, dtype=float) * scale)
+    per_point = np.pi * KERNEL_CUTOFF ** 2 * hx * hy / float(np.mean(cell_areas))  # cells within the cutoff
+    chunk = max(1, int(2e6 // max(per_point, 1.0)))
+    m = np.zeros(len(cells))
+    for a in range(0, len(xy), chunk):
+        part = cKDTree(xy[a:a + chunk] * scale)
+        d = tree.sparse_distance_matrix(part, KERNEL_CUTOFF, output_type="ndarray")
+        m += np.bincount(d["i"], weights=np.exp(-0.5 * d["v"] ** 2), minlength=len(cells))
+    mass = float(np.dot(m, cell_areas))
+    if not mass > 0:
+        raise CaseFileError(f"{where}: no water cell lies within {KERNEL_CUTOFF:g} bandwidths of a particle")
+    return m / mass

@@ -1,0 +1,143 @@
+"""Targets and m0 from an OpenDrift/Leeway trajectory file."""
+
+import numpy as np
+import pytest
+import shapely
+import xarray as xr
+from typer.testing import CliRunner
+
+from datafiles import SMALL_UNIJE, T0, opendrift_trajectories
+from ergosearch.case.builder import build_case
+from ergosearch.case.folder import Case
+from ergosearch.case.rules import domain_from_settings
+from ergosearch.cli import app
+from ergosearch.io.foamio import CaseFileError
+from ergosearch.io.opendrift import KERNEL_CUTOFF, kde_density, read_particles, silverman_bandwidth
+
+LAND = (14.3627, 44.6608)  # on Losinj, inside the unije box
+
+
+def particles(n_main=250, n_second=40, seed=3):
+    rng = np.random.default_rng(seed)
+    lon = np.concatenate([rng.normal(14.318, 0.004, n_main), rng.normal(14.300, 0.002, n_second),
+                          LAND[0] + rng.uniform(-3e-4, 3e-4, 5), np.full(5, 14.55)])  # 5 on land, 5 far east
+    lat = np.concatenate([rng.normal(44.655, 0.003, n_main), rng.normal(44.625, 0.002, n_second),
+                          LAND[1] + rng.uniform(-3e-4, 3e-4, 5), np.full(5, 44.62)])
+    return lon, lat
+
+
+@pytest.fixture(scope="module")
+def track(tmp_path_factory):
+    """A 6 h Leeway-like file (hourly), 300 particles drifting east-south-east; particles 0..9 strand at 2 h."""
+    lon, lat = particles()
+    path = tmp_path_factory.mktemp("od") / "leeway.nc"
+    return opendrift_trajectories(path, lon, lat, deactivate={i: 2 for i in range(10)})
+
+
+@pytest.fixture(scope="module")
+def case(track, tmp_path_factory):
+    return build_case("unije", tmp_path_factory.mktemp("odc") / "c",
+                      [*SMALL_UNIJE, "targets.source=opendrift", f"targets.file={track}", "targets.count=200"])
+
+
+def file_positions(track, k):
+    with xr.open_dataset(track) as ds:
+        return ds.lon.values[:, k].astype(float), ds.lat.values[:, k].astype(float), ds.status.values[:, k]
+
+
+def test_particles_at_an_output_time_and_between_two(track):
+    lon3, lat3, st3 = file_positions(track, 3)
+    p = read_particles(track, T0 + np.timedelta64(3, "h"))
+    active = np.isfinite(lon3) & (st3 == 0)
+    assert p.n_total == 300 and p.n_inactive == 10 == (~active).sum()
+    np.testing.assert_array_equal(p.lon, lon3[active])
+    np.testing.assert_array_equal(p.lat, lat3[active])
+    lon4, lat4, _ = file_positions(track, 4)
+    q = read_particles(track, T0 + np.timedelta64(210, "m"))  # 3.5 h: halfway
+    np.testing.assert_allclose(q.lon, 0.5 * (lon3 + lon4)[active], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(q.lat, 0.5 * (lat3 + lat4)[active], rtol=0, atol=1e-12)
+    # at 1 h the stranded ones were still active
+    assert read_particles(track, T0 + np.timedelta64(1, "h")).n_inactive == 0
+
+
+def test_the_search_starts_from_the_files_particles(case, track):
+    c = Case(case.path)
+    s = c.settings
+    assert s["mission"]["loss_time"] == "2026-07-14T00:00:00Z", "the file's first time is the loss"
+    assert s["targets"]["file"] == "leeway.nc" and (c.path / "constant/leeway.nc").is_file()
+    assert c.targets_time == s["mission"]["delay"] == 10800.0
+    # the file's positions at the search start (3 h), projected, those in the water kept
+    lon3, lat3, st3 = file_positions(track, 3)
+    ok = np.isfinite(lon3) & (st3 == 0)
+    dom = domain_from_settings(s, c.path / "constant")
+    x, y = dom.projection.to_xy(lon3[ok], lat3[ok])
+    wet = shapely.contains_xy(dom.water, x, y)
+    xy = c.target_positions()
+    np.testing.assert_allclose(xy, np.column_stack([x[wet], y[wet]]), rtol=0, atol=1e-6)
+    inside = shapely.contains_xy(dom.outer, x, y)
+    assert (~inside).sum() == 5 and (inside & ~wet).sum() >= 5
+    note = dict(case.notes)["targets"]
+    assert f"{len(xy)} of 300 particles of leeway.nc at 2026-07-14T03:00:00Z (t = 10800 s)" in note
+    assert f"10 inactive, {(inside & ~wet).sum()} on land, 5 outside the domain" in note
+    # drawn for the search: targets.count of them, without replacement (or all, and the rest again)
+    some = c.target_positions(200, np.random.default_rng(1))
+    assert len(some) == 200 and len(np.unique(some, axis=0)) == 200
+    assert {tuple(p) for p in some} <= {tuple(p) for p in xy}
+    many = c.target_positions(1000, np.random.default_rng(1))
+    assert len(many) == 1000 and {tuple(p) for p in many} == {tuple(p) for p in xy}
+
+
+def test_m0_is_the_particles_density(case):
+    c = Case(case.path)
+    m0, a = c.m0, c.mesh.cell_areas
+    xy = c.target_positions()
+    assert abs(np.dot(m0, a) - 1.0) <= 1e-12 and m0.min() >= 0
+    cells = c.mesh.cell_centres[:, :2]
+    main = xy[np.linalg.norm(xy - np.median(xy, axis=0), axis=1) < 1500]
+    peak = cells[np.argmax(m0)]
+    assert np.linalg.norm(peak - main.mean(axis=0)) < 400, "m0 peaks where the particles are"
+    h = silverman_bandwidth(xy, 200.0)
+    d = np.min(np.hypot((cells[:, None, 0] - xy[None, :, 0]) / h[0], (cells[:, None, 1] - xy[None, :, 1]) / h[1]), axis=1)
+    assert np.all(m0[d > KERNEL_CUTOFF] == 0) and np.all(m0[d < 1] > 0)
+    assert "bandwidth" in dict(case.notes)["m0"]
+
+
+def test_kde_is_a_normalised_gaussian_with_the_documented_bandwidth():
+    g = np.arange(-2000.0, 2001.0, 20.0)
+    gx, gy = np.meshgrid(g, g)
+    cells = np.column_stack([gx.ravel(), gy.ravel()])
+    area = np.full(len(cells), 400.0)
+    m = kde_density(np.array([[10.0, -30.0]]), cells, area, (150.0, 100.0))
+    assert abs(m @ area - 1) <= 1e-12 and m.min() >= 0
+    r2 = ((cells[:, 0] - 10) / 150) ** 2 + ((cells[:, 1] + 30) / 100) ** 2
+    exact = np.exp(-0.5 * r2) / (2 * np.pi * 150 * 100)
+    inner = r2 < 9
+    assert np.abs(m[inner] / exact[inner] - 1).max() < 2e-3  # the truncation at 4 h and the grid sum
+    # Silverman: sigma n^(-1/6) per axis, at least the floor
+    pts = np.random.default_rng(0).normal(0, [300.0, 50.0], size=(4096, 2))
+    hx, hy = silverman_bandwidth(pts, 20.0)
+    assert hx == pytest.approx(300 * 4096 ** (-1 / 6), rel=0.05) and hy == 20.0
+
+
+def test_bad_trajectory_files(tmp_path, track):
+    bad = tmp_path / "nolonlat.nc"
+    xr.Dataset({"x": (("trajectory", "time"), np.zeros((2, 3)))},
+               coords={"time": T0 + np.arange(3) * np.timedelta64(1, "h")}).to_netcdf(bad)
+    args = [*SMALL_UNIJE, "targets.source=opendrift"]
+    with pytest.raises(CaseFileError, match=r"nolonlat\.nc: no lon/lat variables \(looked for lon/longitude and "
+                                             r"lat/latitude.*the file has: x"):
+        build_case("unije", tmp_path / "a", [*args, f"targets.file={bad}"])
+    with pytest.raises(CaseFileError, match=r"leeway\.nc: the trajectories cover 2026-07-14T00:00:00Z to "
+                                             r"2026-07-14T06:00:00Z, but the targets are wanted at 2026-07-14T08:20:00Z"):
+        build_case("unije", tmp_path / "a", [*args, f"targets.file={track}", "mission.delay=30000"])
+    with pytest.raises(CaseFileError, match=r"leeway\.nc: the trajectories cover .* wanted at 2026-07-13T23:00:00Z"):
+        build_case("unije", tmp_path / "a", [*args, f"targets.file={track}", "targets.time=2026-07-13T23:00:00Z"])
+    dry = opendrift_trajectories(tmp_path / "dry.nc", np.full(4, LAND[0]), np.full(4, LAND[1]), (0.0, 0.0))
+    with pytest.raises(CaseFileError, match=r"dry\.nc: no particle in the water at 2026-07-14T03:00:00Z: of 4, "
+                                             r"0 inactive, 4 on land, 0 outside the domain"):
+        build_case("unije", tmp_path / "a", [*args, f"targets.file={dry}"])
+    runner = CliRunner()
+    out = runner.invoke(app, ["init", "unije", str(tmp_path / "b"), *[v for a in args for v in ("--set", a)],
+                              "--set", f"targets.file={dry}"])
+    assert out.exit_code == 2 and "dry.nc: no particle in the water" in out.output and "Traceback" not in out.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dry.nc", "nolonlat.nc"], "no case folder is left"
