@@ -9,7 +9,7 @@ OPENFOAM_BASHRC := /usr/share/openfoam/etc/bashrc
 DEMO   ?= cases/demo
 PYTEST_ARGS ?=
 
-.PHONY: all install demo test test-all bench sweep openfoam docs clean
+.PHONY: all install demo test test-all bench sweep scenarios openfoam docs cavity-flow clean
 
 all: demo
 
@@ -45,11 +45,26 @@ test: $(STAMP) openfoam
 bench: $(STAMP) openfoam
 	$(PY) bench/run.py
 
-## sweep: the lambda sweep of the cavity on Dask (12 lambdas x dynamic/static, T = 900 s), CSV + figure + checks in $(SWEEP_ROOT)
+## sweep: the lambda sweep of the cavity on Dask (12 lambdas x dynamic/static, T = 900 s) with the paper's Eulerian
+## transport (weno5), then the same with m as particles beside it; CSVs + figures into docs/figures/
 SWEEP_ROOT ?= cases/sweep
-SWEEP_ARGS ?= --set transport.scheme=particles  # m as particles: no numerical diffusion round the vortex at small lambda
+SWEEP_ARGS ?=
 sweep: $(STAMP)
 	$(ES) sweep --root $(SWEEP_ROOT) $(SWEEP_ARGS)
+	cp $(SWEEP_ROOT)/sweep.csv docs/figures/sweep.csv && cp $(SWEEP_ROOT)/sweep.png docs/figures/sweep.png
+	$(ES) sweep --root $(SWEEP_ROOT)-particles --set transport.scheme=particles $(SWEEP_ARGS)
+	cp $(SWEEP_ROOT)-particles/sweep.csv docs/figures/sweep-particles.csv
+	cp $(SWEEP_ROOT)-particles/sweep.png docs/figures/sweep-particles.png
+
+## scenarios: the scenario suite (6 Unije layouts x 3 seeds x with/without compensation, full size) and the cavity
+## scenario with both potentials; CSVs into bench/results/ (about 20 + 2 min on 2 cores)
+scenarios: $(STAMP)
+	$(PY) bench/scenarios.py
+	$(PY) bench/cavity.py
+
+## cavity-flow: the paper's cavity flow by real OpenFOAM (simpleFoam k-omega SST, ~15 min), into templates/cavity/
+cavity-flow: $(STAMP) openfoam
+	$(PY) templates/cavity/simplefoam_flow.py
 
 ## docs: regenerate the key table of docs/case-format.md from the set-up schema
 docs: $(STAMP)

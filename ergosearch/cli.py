@@ -110,7 +110,7 @@ def run(
         search = Search(c, s)
         console.print(f"case {case}: {c.mesh.n_cells:,} cells, {len(flux)} flow snapshot(s), D = {search.D:g} m^2/s"
                       f"{'' if search.D == c.D else f' (set for this run; the case has {c.D:g})'}, "
-                      f"method {s['control']['method']}; fluxes: {rep}")
+                      f"method {s['control']['method']}; fluxes: {rep}; targets: {search.targets_note}")
     except (SettingsError, CaseFileError, ValueError) as exc:
         _fail(str(exc))
         return

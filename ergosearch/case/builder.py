@@ -14,12 +14,13 @@ from typing import Callable
 import numpy as np
 
 from ergosearch.case import settings as settings_mod
+from ergosearch.case.settings import SettingsError
 from ergosearch.case.drift import loss_epoch, particles_in_water, target_bandwidth, target_epoch
 from ergosearch.case.folder import Case
 from ergosearch.case.foamfiles import DIM_M, DIM_U, boundary_m, boundary_u, write_system, write_transport
 from ergosearch.case.layout import CaseLayout
 from ergosearch.case.rules import areas_in_metres, diffusion, domain_from_settings, resolve_base
-from ergosearch.case.templates import template_dir, template_settings
+from ergosearch.case.templates import SHIPPED_FLOW_NOTE, shipped_flow, template_dir, template_settings
 from ergosearch.domain.areas import initial_density
 from ergosearch.domain.epoch import iso, seconds_since
 from ergosearch.io.cfcurrents import read_currents
@@ -27,7 +28,7 @@ from ergosearch.io.foamio import CaseFileError, write_field
 from ergosearch.io.opendrift import kde_density
 from ergosearch.mesh.femmesh import triangulate, write_msh
 from ergosearch.mesh.fvmesh import structured_mesh, write_polymesh
-from ergosearch.physics.currents import Snapshots, cavity_flow, channel_flow, currents_on_mesh
+from ergosearch.physics.currents import Snapshots, cavity_flow, channel_flow, currents_on_mesh, lattice_flow
 from ergosearch.physics.flow import FluxReport
 
 __all__ = ["SETUP_HEADER", "BuildReport", "build_case"]
@@ -141,7 +142,18 @@ def _build(s: dict, tdir: Path, root: Path, dest: Path, say: Callable[[str], Non
     say("flow")
     kind = s["flow"]["kind"]
     snaps: Snapshots | None = None
-    if kind == "cavity":
+    if kind == "simplefoam":
+        field = shipped_flow(tdir)
+        bx = (float(field["x0"]), float(field["y0"]), float(field["x0"] + field["nx"] * field["h"]),
+              float(field["y0"] + field["ny"] * field["h"]))
+        if max(abs(a - c) for a, c in zip(bx, domain.outer.bounds)) > 0.5 * float(field["h"]):
+            raise SettingsError(f"flow.kind simplefoam: the shipped flow of {tdir.name} covers the box {bx} m, not this "
+                                f"domain's {tuple(round(v, 9) for v in domain.outer.bounds)}; use flow.kind cavity "
+                                "(Stokes) or your own 0/U for another domain")
+        snaps = Snapshots(np.array([0.0]), lattice_flow(fvm, field, s["flow"]["mean_speed"])[None])
+        notes.append(("flow", f"simpleFoam k-omega SST field of {tdir.name} ({len(field['u'])} cells), put on this "
+                              f"mesh and scaled to {s['flow']['mean_speed']:g} m/s (provenance: {SHIPPED_FLOW_NOTE})"))
+    elif kind == "cavity":
         u0 = cavity_flow(fvm, fem, s["flow"]["mean_speed"], walls=domain.outer_patch)
         snaps = Snapshots(np.array([0.0]), u0[None])
     elif kind == "channel":

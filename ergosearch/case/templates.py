@@ -7,11 +7,12 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 from ergosearch.case.settings import SettingsError
 
-__all__ = ["TEMPLATES", "template_dir", "template_settings"]
+__all__ = ["TEMPLATES", "template_dir", "template_settings", "shipped_flow", "SHIPPED_FLOW", "SHIPPED_FLOW_NOTE"]
 
 
 TEMPLATES = ("cavity", "unije")
@@ -34,3 +35,18 @@ def template_settings(name: str) -> dict:
         return yaml.safe_load(path.read_text()) or {}
     except (OSError, yaml.YAMLError) as exc:
         raise SettingsError(f"{path}: template cannot be read ({exc})") from None
+
+
+SHIPPED_FLOW = "simplefoam_U.npz"          # a flow computed by real OpenFOAM, beside its template.yaml
+SHIPPED_FLOW_NOTE = "simplefoam_U.SOURCE.md"
+
+
+def shipped_flow(folder: Path) -> dict:
+    """The flow shipped in a template folder (`SHIPPED_FLOW`): u (K,2) m/s on the cells i, j (K,) of
+    the lattice x0, y0, h (m), nx, ny. SettingsError if the template has none."""
+    path = Path(folder) / SHIPPED_FLOW
+    if not path.is_file():
+        raise SettingsError(f"{path}: missing; flow.kind simplefoam needs the flow shipped with the cavity template "
+                            "(made by `make cavity-flow`)")
+    with np.load(path) as z:
+        return {k: z[k] for k in z.files}

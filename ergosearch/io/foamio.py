@@ -217,8 +217,14 @@ def _check_list_length(path: Path) -> None:
     end = body.rfind(b")")
     content = body[m.end():end]
     declared = int(m.group(1))
-    nested = b"(" in content
-    count = content.count(b"(") if nested else len(content.split())
+    if re.search(rb"[({]", content):  # entries in brackets (faces) or dictionaries (boundary): count those at depth 0
+        a = np.frombuffer(content, dtype=np.uint8)
+        opening = (a == ord("(")) | (a == ord("{"))
+        step = opening.astype(np.int64) - ((a == ord(")")) | (a == ord("}"))).astype(np.int64)
+        depth_before = np.cumsum(step) - step
+        count = int(np.count_nonzero(opening & (depth_before == 0)))
+    else:
+        count = len(content.split())
     if count != declared:
         raise CaseFileError(f"{path}: the list declares {declared} entries but holds {count}")
 
@@ -257,6 +263,15 @@ def read_faces(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         if pos != len(tokens):
             raise CaseFileError(f"{path}: the face sizes do not add up to the labels given")
         return np.concatenate([[0], np.cumsum(counts)]), tokens[keep]
+    if re.search(rb"class\s+faceCompactList", raw[:head_end]):
+        # OpenFOAM's own compact layout (what its utilities write in binary): offsets, then labels
+        try:
+            offsets, labels = (np.asarray(x, dtype=np.int64).ravel() for x in FoamFile(path)[None])
+        except Exception as exc:
+            raise CaseFileError(f"{path}: not a readable faceCompactList ({_first_line(exc)})") from None
+        if len(offsets) == 0 or offsets[0] != 0 or offsets[-1] != len(labels) or np.any(np.diff(offsets) < 3):
+            raise CaseFileError(f"{path}: a faceCompactList whose offsets do not index its {len(labels)} labels")
+        return offsets, labels
     data = read_list(path)
     if isinstance(data, np.ndarray) and data.ndim == 2:
         return np.arange(0, data.size + 1, data.shape[1]), data.astype(np.int64).ravel()

@@ -152,6 +152,20 @@ class FvMesh:
         """Plan-view cell areas (C,), m^2: the measure of the 2-D integrals (integral of m = sum m*A)."""
         return self.cell_volumes / self.thickness
 
+    def back_faces(self) -> np.ndarray:
+        """The back ('empty', lowest z) face of each cell (C,), in cell order. ValueError if the mesh is
+        not one cell thick with one such face per cell. Its points, reversed, run counter-clockwise
+        seen from +z."""
+        off, fp = self.face_offsets, self.face_points
+        sizes = np.diff(off)
+        zc = np.add.reduceat(self.points[fp, 2], off[:-1]) / sizes
+        empty = np.flatnonzero(self.empty_mask())
+        back = empty[zc[empty] <= self.points[:, 2].min() + 0.5 * self.thickness]
+        back = back[np.argsort(self.owner[back], kind="stable")]
+        if len(back) != self.n_cells or np.any(self.owner[back] != np.arange(self.n_cells)):
+            raise ValueError("the mesh is not one cell thick with an 'empty' back face per cell")
+        return back
+
     def empty_mask(self) -> np.ndarray:
         """True for faces of 'empty' patches (the front and back of a 2-D mesh)."""
         mask = np.zeros(self.n_faces, dtype=bool)

@@ -1,5 +1,7 @@
 """The templates' currents on the finite-volume mesh.
 
+- `lattice_flow`: a flow computed elsewhere on a lattice (the paper's cavity flow, simpleFoam
+  k-omega SST, shipped with the cavity template), put on any mesh of the domain and scaled.
 - `cavity_flow`: a steady lid-driven Stokes flow around the obstacles (scikit-fem Taylor-Hood
   on the FEM mesh), sampled at the cell centres and scaled so that the flow the transport
   uses (projected fluxes) has the requested area-mean speed.
@@ -27,7 +29,7 @@ from ergosearch.physics.flow import cell_velocity, interpolate_to_faces, mean_sp
 from ergosearch.mesh.fvmesh import FvMesh
 from ergosearch.physics.stokes import lid_driven_stokes
 
-__all__ = ["Snapshots", "cavity_flow", "channel_flow", "currents_on_mesh", "CurrentsReport", "M2_PERIOD"]
+__all__ = ["Snapshots", "cavity_flow", "lattice_flow", "channel_flow", "currents_on_mesh", "CurrentsReport", "M2_PERIOD"]
 
 M2_PERIOD = 44712.0  # principal lunar semi-diurnal tide, s
 
@@ -50,6 +52,28 @@ def cavity_flow(fvm: FvMesh, fem: FemMesh, mean: float, walls: str = "walls") ->
     flow = lid_driven_stokes(fem.points, fem.triangles, edges[on_top], (1.0, 0.0))
     u = np.zeros((fvm.n_cells, 3))
     u[:, :2] = flow.velocity(fvm.cell_centres[:, :2])
+    flux, _ = project(fvm, interpolate_to_faces(fvm, u))
+    s = mean_speed(fvm, cell_velocity(fvm, flux))
+    return u * (mean / s) if s > 0 else u
+
+
+def lattice_flow(fvm: FvMesh, field: dict, mean: float) -> np.ndarray:
+    """Cell velocities (C,3) m/s of a flow given on a lattice of square cells (`field`: u (K,2) m/s at
+    cells i, j (K,) of the lattice x0, y0, h, nx, ny, m), bilinear at the cell centres of `fvm`
+    (lattice cells without a value, and beyond the lattice, count as still water: walls and
+    obstacles), scaled so that the projected fluxes' reconstructed velocity has area-mean speed
+    `mean` m/s. On the lattice's own mesh it returns the field itself, scaled."""
+    from scipy.ndimage import map_coordinates
+
+    x0, y0, h = float(field["x0"]), float(field["y0"]), float(field["h"])
+    nx, ny = int(field["nx"]), int(field["ny"])
+    grid = np.zeros((2, ny, nx))
+    grid[:, field["j"], field["i"]] = np.asarray(field["u"], dtype=float).T
+    xy = fvm.cell_centres[:, :2]
+    coords = np.stack([(xy[:, 1] - y0) / h - 0.5, (xy[:, 0] - x0) / h - 0.5])
+    u = np.zeros((fvm.n_cells, 3))
+    for k in range(2):
+        u[:, k] = map_coordinates(grid[k], coords, order=1, mode="constant", cval=0.0)
     flux, _ = project(fvm, interpolate_to_faces(fvm, u))
     s = mean_speed(fvm, cell_velocity(fvm, flux))
     return u * (mean / s) if s > 0 else u

@@ -21,6 +21,14 @@ m lives on the finite-volume cells; three transfers to the FEM load vector are o
   ``sum_c m_c A_c phi_i(x_c)``; the phi_i sum to one, so the load (and with Neumann
   conditions the integral of u) carries exactly the integral of m over the cells.
 
+Two scales (`far_alpha`): the kernel of one alpha, about e^(-r / sqrt(alpha)), leaves probability
+more than a few sqrt(alpha) away without pull on the agents while any nearby remainder exists. With
+a second, far scale A the potential is u = (alpha u_alpha + A u_A) / (alpha + A): near a mass
+both parts pull like (alpha u) ~ M / (2 pi r), the paper's behaviour, and beyond sqrt(alpha) the far
+part keeps pulling like M / (2 pi r) up to sqrt(A) (for A the domain's area: the whole domain),
+so a distant group of probability M at distance R competes with a local remainder m at r as
+M / R against m / r. Both parts keep the integral of m, so u does.
+
 Positivity: u >= 0 for m >= 0 whenever the matrix is an M-matrix. With the consistent mass
 matrix that needs a Delaunay-like mesh and ``h^2`` well below ``alpha`` (about h^2 < 8 alpha
 for equilateral triangles: the templates have h^2/alpha of 2e-3 and 0.13); ``lumped=True``
@@ -188,10 +196,12 @@ class Potential:
     """
 
     def __init__(self, fem: FemMesh, alpha: float, cell_xy: np.ndarray, cell_areas: np.ndarray,
-                 projection: str = "nearest", lumped: bool = False) -> None:
+                 projection: str = "nearest", lumped: bool = False, far_alpha: float | None = None) -> None:
         alpha = float(alpha)
         if not (np.isfinite(alpha) and alpha > 0):
             raise ValueError(f"Potential: alpha must be a positive number of m^2, got {alpha}")
+        if far_alpha is not None and not (np.isfinite(far_alpha) and far_alpha > 0):
+            raise ValueError(f"Potential: far_alpha must be a positive number of m^2, got {far_alpha}")
         if projection not in PROJECTIONS:
             raise ValueError(f"Potential: projection must be one of {', '.join(PROJECTIONS)}, got {projection!r}")
         cell_xy = np.ascontiguousarray(np.asarray(cell_xy, dtype=float)[:, :2])
@@ -218,6 +228,9 @@ class Potential:
         self.matrix = (alpha * stiffness + mass).tocsr()
         self.factorizations = 0
         self._factor = self._factorize(self.matrix)
+        # two scales: u = (alpha u_alpha + far_alpha u_far) / (alpha + far_alpha) (see the module doc)
+        self.far_alpha = None if far_alpha is None else float(far_alpha)
+        self._far = None if far_alpha is None else self._factorize((self.far_alpha * stiffness + mass).tocsr())
 
         self.grad_phi = shape_gradients(self.points, self.triangles)  # (M,3,2), 1/m
         self.locator = PointLocator(self.points, self.triangles)
@@ -290,7 +303,12 @@ class Potential:
 
     def solve(self, m_cells: np.ndarray) -> np.ndarray:
         """u (N,) in 1/m^2 at the FEM nodes for m (C,) in 1/m^2 on the cells."""
-        return self._factor.solve(self.load(m_cells))
+        b = self.load(m_cells)
+        u = self._factor.solve(b)
+        if self._far is None:
+            return u
+        a, f = self.alpha, self.far_alpha
+        return (a * u + f * self._far.solve(b)) / (a + f)
 
     def nodal_m(self, m_cells: np.ndarray) -> np.ndarray:
         """m (N,) at the FEM nodes as the potential sees it (for reports and VTK).

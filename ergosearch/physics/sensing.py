@@ -37,7 +37,7 @@ from functools import lru_cache
 import numpy as np
 from scipy.special import erf
 
-__all__ = ["sensing_rate", "sensor_reach", "check_sensor", "Sensing", "point_exposure", "pair_exposure",
+__all__ = ["sensing_rate", "sensor_reach", "check_sensor", "peak_rate", "crossing_time", "RATES", "Sensing", "point_exposure", "pair_exposure",
            "apply_sink"]
 
 N_GL = 24  # Gauss-Legendre nodes per inside window of a turning gaussian, per 5 sigma of radius
@@ -57,13 +57,24 @@ def _gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
 
 # -- sensor models ----------------------------------------------------------------------------
 
+RATES = ("paper", "per_pass")
+
+
 def check_sensor(sensor: dict) -> dict:
     """The sensor dict with floats, or ValueError: {kind: gaussian, mu, sigma, radius} (m) or
-    {kind: camera, mu, width, length} (m; length along the heading, width across)."""
+    {kind: camera, mu, width, length} (m; length along the heading, width across), with `speed`
+    (m/s, the agent's: the rate is set per crossing of the footprint) and `rate` ('paper', the
+    default, or 'per_pass'; see `peak_rate`). The result carries the peak rate under "peak"."""
     kind = sensor.get("kind")
     mu = float(sensor.get("mu", float("nan")))
     if not 0.0 < mu < 1.0:
         raise ValueError(f"sensor.mu must lie in (0, 1), got {sensor.get('mu')!r}")
+    speed = float(sensor.get("speed", float("nan")))
+    if not (math.isfinite(speed) and speed > 0):
+        raise ValueError(f"sensor.speed (the agents' speed, m/s) must be > 0, got {sensor.get('speed')!r}")
+    rate = sensor.get("rate", "paper")
+    if rate not in RATES:
+        raise ValueError(f"sensor.rate must be one of {', '.join(RATES)}, got {rate!r}")
     if kind == "gaussian":
         out = {"kind": kind, "mu": mu, "sigma": float(sensor["sigma"]), "radius": float(sensor["radius"])}
         if not (out["sigma"] > 0 and out["radius"] > 0):
@@ -74,13 +85,34 @@ def check_sensor(sensor: dict) -> dict:
             raise ValueError("sensor: a camera needs width > 0 and length > 0 (m)")
     else:
         raise ValueError(f"sensor.kind must be 'gaussian' or 'camera', got {kind!r}")
+    out.update(speed=speed, rate=rate)
+    out["peak"] = peak_rate(out)
     return out
 
 
-def _peak(sensor: dict) -> float:
-    """The largest sensing rate (1/s), with the paper's divisors 2 (gaussian) and 9 (camera) s."""
+def crossing_time(sensor: dict) -> float:
+    """Seconds an agent at `speed` (m/s) needs to cross its footprint: 2 radius / v (gaussian),
+    length / v (camera)."""
+    span = 2.0 * sensor["radius"] if sensor["kind"] == "gaussian" else sensor["length"]
+    return span / sensor["speed"]
+
+
+def peak_rate(sensor: dict) -> float:
+    """The largest sensing rate (1/s).
+
+    'paper': -ln(1 - mu) / t_c * mu, t_c the crossing time of the footprint (`crossing_time`): the
+    paper's formula, whose divisors 2 s and 9 s are its two scenarios' crossing times. One straight
+    pass through the centre then detects with 1 - (1 - mu)^mu (camera) or less (gaussian), not mu.
+    'per_pass': the rate at which one straight pass through the centre detects with exactly mu, its
+    exposure being -ln(1 - mu): peak * t_c (camera), peak * sigma sqrt(2 pi) / v *
+    erf(radius / (sigma sqrt 2)) (gaussian)."""
     mu = sensor["mu"]
-    return -math.log1p(-mu) / (2.0 if sensor["kind"] == "gaussian" else 9.0) * mu
+    if sensor["rate"] == "paper":
+        return -math.log1p(-mu) / crossing_time(sensor) * mu
+    if sensor["kind"] == "camera":
+        return -math.log1p(-mu) / crossing_time(sensor)
+    sig, rd, v = sensor["sigma"], sensor["radius"], sensor["speed"]
+    return -math.log1p(-mu) / (sig * math.sqrt(2.0 * math.pi) / v * math.erf(rd / (sig * math.sqrt(2.0))))
 
 
 def sensor_reach(sensor: dict) -> float:
@@ -93,15 +125,15 @@ def sensor_reach(sensor: dict) -> float:
 
 def sensing_rate(sensor: dict, local_xy: np.ndarray) -> np.ndarray:
     """Sensing rate gamma (1/s) at points (N,2) given in the agent's frame (m; x along the heading,
-    y to the left): gaussian -ln(1-mu)/2 * mu * exp(-d^2 / (2 sigma^2)) for d <= radius, camera
-    -ln(1-mu)/9 * mu inside the length x width rectangle centred on the agent; 0 elsewhere."""
+    y to the left): gaussian peak * exp(-d^2 / (2 sigma^2)) for d <= radius, camera peak inside the
+    length x width rectangle centred on the agent; 0 elsewhere (`peak_rate`)."""
     s = check_sensor(sensor)
     p = np.asarray(local_xy, dtype=float).reshape(-1, 2)
     if s["kind"] == "gaussian":
         d2 = p[:, 0] ** 2 + p[:, 1] ** 2
-        return np.where(d2 <= s["radius"] ** 2, _peak(s) * np.exp(-0.5 * d2 / s["sigma"] ** 2), 0.0)
+        return np.where(d2 <= s["radius"] ** 2, s["peak"] * np.exp(-0.5 * d2 / s["sigma"] ** 2), 0.0)
     inside = (np.abs(p[:, 0]) <= 0.5 * s["length"]) & (np.abs(p[:, 1]) <= 0.5 * s["width"])
-    return np.where(inside, _peak(s), 0.0)
+    return np.where(inside, s["peak"], 0.0)
 
 
 # -- Dubins arcs --------------------------------------------------------------------------------
@@ -166,7 +198,7 @@ def _camera_pairs(s, px, py, x0, y0, theta0, omega, v, dt):
         lo = np.where(moving, np.maximum(0.0, (a - half_l) / vv), np.where(np.abs(a) <= half_l, 0.0, dt))
         hi = np.where(moving, np.minimum(dt, (a + half_l) / vv), dt)
         t_in = np.where(np.abs(b) <= half_w, np.maximum(hi - lo, 0.0), 0.0)
-        return _peak(s) * t_in
+        return s["peak"] * t_in
     # turning: in the agent's frame the point is at (r cos psi, R + r sin psi), psi = phi - theta(s)
     big_r, r, phi = _circle(px, py, x0, y0, theta0, omega, v)
     rs = np.maximum(r, 1e-300)
@@ -186,7 +218,7 @@ def _camera_pairs(s, px, py, x0, y0, theta0, omega, v, dt):
     sweep = np.abs(omega) * dt
     lo = np.minimum(psi0, psi0 - omega * dt)
     meas = _periodic_measure(nodes, cum, inside, lo + sweep) - _periodic_measure(nodes, cum, inside, lo)
-    return _peak(s) * meas / np.abs(omega)
+    return s["peak"] * meas / np.abs(omega)
 
 
 def _periodic_measure(nodes, cum, inside, x):
@@ -199,7 +231,7 @@ def _periodic_measure(nodes, cum, inside, x):
 
 
 def _gaussian_pairs(s, px, py, x0, y0, theta0, omega, v, dt):
-    sig, rd, peak = s["sigma"], s["radius"], _peak(s)
+    sig, rd, peak = s["sigma"], s["radius"], s["peak"]
     if omega is None:  # straight: d^2 = b^2 + (a - v t)^2, closed form between entry and exit
         a, b = _local(px, py, x0, y0, theta0)
         half = np.sqrt(np.maximum(rd * rd - b * b, 0.0))

@@ -22,13 +22,10 @@ def _fvm_cells_2d(run: Run) -> tuple[np.ndarray, list[tuple[str, np.ndarray]], n
     mesh = run.case.mesh
     off, fp = mesh.face_offsets, mesh.face_points
     sizes = np.diff(off)
-    zc = np.add.reduceat(mesh.points[fp, 2], off[:-1]) / sizes
-    empty = np.flatnonzero(mesh.empty_mask())
-    back = empty[zc[empty] <= mesh.points[:, 2].min() + 0.5 * mesh.thickness]
-    back = back[np.argsort(mesh.owner[back], kind="stable")]
-    if len(back) != mesh.n_cells or np.any(mesh.owner[back] != np.arange(mesh.n_cells)):
-        raise CaseFileError(f"{run.path}/constant/polyMesh: not one cell thick with an 'empty' back face per cell "
-                            "(cannot write m for ParaView)")
+    try:
+        back = mesh.back_faces()
+    except ValueError as exc:
+        raise CaseFileError(f"{run.layout.polymesh}: {exc} (cannot write m for ParaView)") from None
     conns, order = [], []
     for k in np.unique(sizes[back]):
         faces = back[sizes[back] == k]

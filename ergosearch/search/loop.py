@@ -35,7 +35,8 @@ from ergosearch.physics.sensing import point_exposure
 from ergosearch.search.agents import Swarm, advance, heading_rate, wrap
 from ergosearch.search.avoidance import Avoidance
 from ergosearch.search.mission import Mission
-from ergosearch.search.setup import effective_settings, initial_targets, make_field, make_potential
+from ergosearch.search.setup import (effective_settings, initial_targets, make_field, make_potential, sensor_of,
+                                     target_origin)
 from ergosearch.search.targets import Targets
 
 __all__ = ["Search", "RunSummary", "effective_settings"]
@@ -82,13 +83,14 @@ class Search:
         self.m_field = make_field(case, s, run_flux, self.sampler, self.D, open_sea=not self.domain.outer_is_wall)
         del run_flux
         self.potential = make_potential(case, s)
-        self.sensor = dict(ag["sensor"])
+        self.sensor = sensor_of(s)
         self.v = float(ag["speed"])
         self.omega_max = self.v / float(ag["min_turn_radius"])
         self.avoid = Avoidance(self.domain.water, float(ag["min_turn_radius"]), float(ag["clearance"]), self.v, self.dt)
         self.sigma = float(s["targets"]["sigma"])
         self.n_agents = int(ag["count"])
         self.mission = Mission(s, self.domain, self.avoid)
+        self.targets_from, self.targets_note = target_origin(case, s, self.domain)
 
     @property
     def m(self) -> np.ndarray:
@@ -109,7 +111,7 @@ class Search:
         # the particles' Brownian steps draw from their own stream: the targets' draws stay those of
         # the grid schemes' runs
         self.prng = np.random.default_rng([int(s["targets"]["seed"]), 1])
-        self.targets = initial_targets(self.case, s, self.domain, self.rng)
+        self.targets = initial_targets(self.case, s, self.domain, self.rng, self.targets_from)
         self.swarm = Swarm.at(self.n_agents, self.mission.base)
         self.avoid.start(np.zeros(0), np.zeros(0), np.zeros(0))
         self.mission.reset()

@@ -11,8 +11,12 @@ import yaml
 
 from ergosearch.case import settings as settings_mod
 from ergosearch.case.folder import Case
+from ergosearch.case.drift import target_bandwidth
 from ergosearch.case.rules import areas_in_metres
+from ergosearch.case.settings import SettingsError
+from ergosearch.domain.areas import initial_density
 from ergosearch.domain.geometry import Domain
+from ergosearch.io.opendrift import kde_density
 from ergosearch.physics.particles import ParticleField
 from ergosearch.physics.potential import Potential
 from ergosearch.physics.probability import GridField, ProbabilityField
@@ -20,7 +24,7 @@ from ergosearch.physics.sampler import FlowSampler
 from ergosearch.physics.transport import Transport
 from ergosearch.search.targets import Targets
 
-__all__ = ["effective_settings", "make_potential", "make_field", "initial_targets"]
+__all__ = ["effective_settings", "sensor_of", "make_potential", "make_field", "target_origin", "initial_targets"]
 
 
 def effective_settings(case: Case, method: str | None, overrides: list[str]) -> dict:
@@ -35,11 +39,21 @@ def effective_settings(case: Case, method: str | None, overrides: list[str]) -> 
     return settings_mod.validate(raw, f"{path} with --set/--method")
 
 
+def sensor_of(s: dict) -> dict:
+    """The agents' sensor (agents.sensor) with their speed (m/s), which sets its rate per crossing."""
+    return dict(s["agents"]["sensor"], speed=float(s["agents"]["speed"]))
+
+
 def make_potential(case: Case, s: dict) -> Potential:
-    """The HEDAC potential of a run (control.alpha, control.projection) on the case's FEM mesh."""
+    """The HEDAC potential of a run on the case's FEM mesh: control.alpha, control.projection, and with
+    control.potential two_scale the far scale control.far_alpha (default: the water area, m^2)."""
     ctl = s["control"]
     mesh = case.mesh
-    return Potential(case.fem, float(ctl["alpha"]), mesh.cell_centres[:, :2], mesh.cell_areas, ctl["projection"])
+    far = None
+    if ctl["potential"] == "two_scale":
+        far = float(ctl["far_alpha"]) if ctl["far_alpha"] is not None else float(mesh.cell_areas.sum())
+    return Potential(case.fem, float(ctl["alpha"]), mesh.cell_centres[:, :2], mesh.cell_areas, ctl["projection"],
+                     far_alpha=far)
 
 
 def make_field(case: Case, s: dict, flux: np.ndarray, sampler: FlowSampler, D: float, open_sea: bool
@@ -48,7 +62,7 @@ def make_field(case: Case, s: dict, flux: np.ndarray, sampler: FlowSampler, D: f
     the finite-volume transport (dynamic) or not moved (static). `flux` (S, F) m^3/s already scaled
     by flow.scale; D m^2/s."""
     mesh = case.mesh
-    sensor = dict(s["agents"]["sensor"])
+    sensor = sensor_of(s)
     dynamic = s["control"]["method"] == "dynamic"
     tr = s["transport"]
     if dynamic and tr["scheme"] == "particles":
@@ -57,11 +71,57 @@ def make_field(case: Case, s: dict, flux: np.ndarray, sampler: FlowSampler, D: f
     return GridField(mesh.cell_centres[:, :2], mesh.cell_areas, sensor, transport)
 
 
-def initial_targets(case: Case, s: dict, domain: Domain, rng: np.random.Generator) -> Targets:
-    """The simulated targets at the start: targets.count drawn with `rng` from the OpenDrift particles
-    (targets.source opendrift) or from the target areas."""
+MATCH_TOLERANCE = 1e-6  # L1 distance of two normalised densities below which m0 is "the one made from" a source
+
+
+def _l1(a: np.ndarray, b: np.ndarray, areas: np.ndarray) -> float:
+    """L1 distance of two cell fields, each normalised to integral 1."""
+    ia, ib = float(np.dot(a, areas)), float(np.dot(b, areas))
+    if not (ia > 0 and ib > 0):
+        return np.inf
+    return float(np.dot(np.abs(a / ia - b / ib), areas))
+
+
+def target_origin(case: Case, s: dict, domain: Domain) -> tuple[str, str]:
+    """Where the run's targets come from, so that they are drawn from the case's m0 (the paper: the
+    targets at t = 0 match m0): ('areas' | 'm0' | 'opendrift', a line saying why).
+
+    targets.source 'areas': the target areas when 0/m is their density, else 0/m itself;
+    'm0': 0/m; 'opendrift': the file's particles, which must be what 0/m is the density of
+    (SettingsError otherwise: those targets cannot match the case's m0)."""
+    mesh, m0 = case.mesh, case.m0
+    xy, a = mesh.cell_centres[:, :2], mesh.cell_areas
+    src = s["targets"]["source"]
+    if src == "m0":
+        return "m0", "drawn from 0/m (targets.source m0)"
+    if src == "opendrift":
+        pts = case.target_positions()
+        kde = kde_density(pts, xy, a, target_bandwidth(s, pts, mesh), where=str(case.layout.m0))
+        d = _l1(m0, kde, a)
+        if d > MATCH_TOLERANCE:
+            raise SettingsError(f"{case.layout.m0}: not the density of the OpenDrift particles of targets.file (L1 "
+                                f"distance {d:.3g}), so targets drawn from them cannot match m0; set targets.source "
+                                "m0 to draw the targets from 0/m, or init the case again")
+        return "opendrift", "the OpenDrift particles (0/m is their density)"
+    try:
+        dens = initial_density(areas_in_metres(s, domain.projection), xy, a, where="targets.areas")
+        d = _l1(m0, dens, a)
+    except ValueError:
+        d = np.inf
+    if d <= MATCH_TOLERANCE:
+        return "areas", "drawn from targets.areas (0/m is their density)"
+    return "m0", f"drawn from 0/m, which is not the density of targets.areas (L1 distance {d:.3g})"
+
+
+def initial_targets(case: Case, s: dict, domain: Domain, rng: np.random.Generator, origin: str | None = None
+                    ) -> Targets:
+    """The simulated targets at the start: targets.count drawn with `rng` from where `target_origin`
+    says (the target areas, the case's 0/m cell by cell, or the OpenDrift particles)."""
     n = int(s["targets"]["count"])
     outer = None if domain.outer_is_wall else domain.outer
-    if s["targets"]["source"] == "opendrift":
+    origin = origin or target_origin(case, s, domain)[0]
+    if origin == "opendrift":
         return Targets.at(case.target_positions(n, rng), domain.water, outer=outer)
+    if origin == "m0":
+        return Targets.from_density(case.mesh, case.m0, n, domain.water, rng, outer=outer)
     return Targets.draw(areas_in_metres(s, domain.projection), n, domain.water, rng, outer=outer)

@@ -24,9 +24,10 @@ import numpy as np
 import shapely
 
 from ergosearch.domain.areas import sample_targets
+from ergosearch.mesh.fvmesh import FvMesh, infer_grid
 from ergosearch.physics.sampler import FlowSampler
 
-__all__ = ["Targets", "WATER", "DETECTED", "LEFT"]
+__all__ = ["Targets", "WATER", "DETECTED", "LEFT", "sample_in_cells"]
 
 WATER, DETECTED, LEFT = 0, 1, 2  # target status: undetected in the water, detected, left the domain
 _LAND = 3  # where a proposed position lies: on land (not a status)
@@ -66,6 +67,18 @@ class Targets:
         """n targets drawn from the target areas (metres) within the water (areas.sample_targets);
         outer: the open-sea box (Domain.outer when the outer boundary is open sea), else None."""
         return cls.at(sample_targets(areas, n, water, rng), water, outer)
+
+    @classmethod
+    def from_density(cls, mesh: FvMesh, m: np.ndarray, n: int, water: shapely.Geometry, rng: np.random.Generator,
+                     outer: shapely.Geometry | None = None) -> Targets:
+        """n targets drawn from a cell field m (C,) 1/m^2: a cell with probability m A / sum(m A), then a
+        point uniformly inside it (`sample_in_cells`)."""
+        w = np.asarray(m, dtype=float) * mesh.cell_areas
+        total = float(w.sum())
+        if not (np.isfinite(total) and total > 0):
+            raise ValueError("m holds no probability to draw targets from")
+        cells = rng.choice(mesh.n_cells, size=n, p=w / total)
+        return cls.at(sample_in_cells(mesh, cells, rng), water, outer)
 
     def __len__(self) -> int:
         return len(self.xy)
@@ -150,3 +163,26 @@ class Targets:
             self.t_detect[hit] = t
             self.agent[hit] = who
         return hit
+
+
+def sample_in_cells(mesh: FvMesh, cells: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """One point (x, y) m uniformly inside each of the given cells (K,): in the square of a lattice
+    cell, else in a triangle of the fan of the cell's back face chosen by its area."""
+    cells = np.asarray(cells, dtype=np.int64)
+    grid = infer_grid(mesh)
+    if grid is not None:
+        u = rng.random((len(cells), 2)) - 0.5
+        return mesh.cell_centres[cells, :2] + u * grid["h"]
+    back = mesh.back_faces()[cells]
+    off, fp = mesh.face_offsets, mesh.face_points
+    out = np.empty((len(cells), 2))
+    for k, f in enumerate(back):
+        pts = mesh.points[fp[off[f]:off[f + 1]], :2]
+        a, b, c = pts[0], pts[1:-1], pts[2:]
+        area = 0.5 * np.abs((b[:, 0] - a[0]) * (c[:, 1] - a[1]) - (b[:, 1] - a[1]) * (c[:, 0] - a[0]))
+        i = rng.choice(len(area), p=area / area.sum())
+        r1, r2 = rng.random(2)
+        if r1 + r2 > 1.0:
+            r1, r2 = 1.0 - r1, 1.0 - r2
+        out[k] = a + r1 * (b[i] - a) + r2 * (c[i] - a)
+    return out

@@ -97,7 +97,7 @@ def write_case(root: Path, mesh: FvMesh, iterations: int) -> None:
                location="constant")
     write_dict(root / "system/controlDict", "controlDict", {
         "application": "simpleFoam", "startFrom": "latestTime", "startTime": 0, "stopAt": "endTime",
-        "endTime": iterations, "deltaT": 1, "writeControl": "timeStep", "writeInterval": 500, "purgeWrite": 2,
+        "endTime": iterations, "deltaT": 1, "writeControl": "timeStep", "writeInterval": min(500, iterations), "purgeWrite": 2,
         "writeFormat": "ascii", "writePrecision": 12, "writeCompression": False, "timeFormat": "general",
         "timePrecision": 8, "runTimeModifiable": False}, location="system")
     write_dict(root / "system/fvSchemes", "fvSchemes", {
@@ -132,6 +132,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--iterations", type=int, default=8000)
     ap.add_argument("--work", type=Path, default=None, help="folder of the OpenFOAM case (default: a temporary one)")
+    ap.add_argument("--reuse", action="store_true", help="do not run simpleFoam: read the finished case in --work")
     args = ap.parse_args(argv)
     s = validate(template_settings("cavity"), "cavity template")
     domain = domain_from_settings(s, HERE)
@@ -139,24 +140,34 @@ def main(argv: list[str] | None = None) -> int:
     grid = infer_grid(mesh)
     y_lid = float(domain.outer.bounds[3])
     work = args.work or Path(tempfile.mkdtemp(prefix="cavity-simplefoam-"))
-    shutil.rmtree(work, ignore_errors=True)
-    work.mkdir(parents=True)
-    write_case(work, lid_mesh(mesh, y_lid), args.iterations)
-    print(f"simpleFoam on {mesh.n_cells} cells in {work} (up to {args.iterations} iterations)", flush=True)
     t0 = _dt.datetime.now(_dt.timezone.utc)
-    res = run(work, "simpleFoam > log.simpleFoam 2>&1; foamVersion; simpleFoam -help | head -3", timeout=4 * 3600)
+    if not args.reuse:
+        shutil.rmtree(work, ignore_errors=True)
+        work.mkdir(parents=True)
+        write_case(work, lid_mesh(mesh, y_lid), args.iterations)
+        print(f"simpleFoam on {mesh.n_cells} cells in {work} (up to {args.iterations} iterations)", flush=True)
+        run(work, "simpleFoam > log.simpleFoam 2>&1", timeout=4 * 3600)
     log = (work / "log.simpleFoam").read_text()
     if "End" not in log.splitlines()[-5:] and "End\n" not in log[-200:]:
         print(log[-3000:])
         raise SystemExit("simpleFoam did not finish")
-    seconds = (_dt.datetime.now(_dt.timezone.utc) - t0).total_seconds()
+    clock = re.findall(r"ClockTime = ([0-9.]+) s", log)
+    seconds = float(clock[-1]) if clock else (_dt.datetime.now(_dt.timezone.utc) - t0).total_seconds()
     times = sorted(float(d.name) for d in work.iterdir() if re.fullmatch(r"[0-9.]+", d.name) and float(d.name) > 0)
     last = times[-1]
     tname = f"{last:g}"
     u, _ = read_field(work / tname / "U", mesh.n_cells, components=3)
+    change = ""
+    if len(times) > 1:  # how much the field still moves between the last two written iterations
+        u_prev, _ = read_field(work / f"{times[-2]:g}" / "U", mesh.n_cells, components=3)
+        d = np.linalg.norm(u[:, :2] - u_prev[:, :2], axis=1)
+        sp = np.linalg.norm(u[:, :2], axis=1)
+        change = (f"- change of U from iteration {times[-2]:g} to {tname}: max {d.max():.2e} m/s "
+                  f"({d.max() / sp.max():.1e} of the largest speed), area mean {float(d @ mesh.cell_areas) / float(sp @ mesh.cell_areas):.1e} of the mean speed\n")
     converged = "SIMPLE solution converged" in log
-    version = res.stdout.strip().splitlines()[0] if res.stdout.strip() else "unknown"
-    build = re.search(r"Build\s*:\s*(\S+)", log)
+    version = re.search(r"OPENFOAM=(\d+)", log)
+    version = f"v{version.group(1)}" if version else "(version not in the log)"
+    build = re.search(r"Build\s*:\s*(.+)", log)
     r = residuals(log)
     np.savez_compressed(OUT_NPZ, u=u[:, :2], x0=grid["x0"], y0=grid["y0"], h=grid["h"], nx=grid["nx"], ny=grid["ny"],
                         i=grid["i"], j=grid["j"], lid_speed=LID_SPEED, nu=NU)
@@ -165,7 +176,7 @@ def main(argv: list[str] | None = None) -> int:
 
 Made by `templates/cavity/simplefoam_flow.py` (`make cavity-flow`) on {t0:%Y-%m-%d} in {seconds / 60:.1f} min.
 
-- solver: simpleFoam, OpenFOAM {version} (Debian package `openfoam`{f", build {build.group(1)}" if build else ""}),
+- solver: simpleFoam, OpenFOAM {version} (Debian package `openfoam`{f", build {build.group(1).strip()}" if build else ""}),
   RAS kOmegaSST, steady (SIMPLEC: `consistent yes`, relaxation 0.9)
 - mesh: the cavity template's finite-volume mesh, {mesh.n_cells} cells (250 x 250 of 4 mm minus the
   obstacle 0.7..0.8 x 0.2..0.6 m), one cell thick; the y = 1 m wall faces form the patch `lid`
@@ -178,7 +189,7 @@ Made by `templates/cavity/simplefoam_flow.py` (`make cavity-flow`) on {t0:%Y-%m-
   Gauss linear corrected Laplacians; p GAMG, U/k/omega smoothSolver symGaussSeidel
 - iterations: {tname} of at most {args.iterations}; {"converged to the residual control (p 1e-5, U 1e-6, k/omega 1e-5)" if converged else "stopped at the iteration limit (residual control not reached)"}
 - initial residuals (first -> last): {"; ".join(f"{k} {a:.2e} -> {b:.2e}" for k, (a, b) in sorted(r.items()))}
-- the field: cell velocities (x, y) in m/s, unscaled; mean speed {float(speed @ mesh.cell_areas / mesh.cell_areas.sum()):.4g} m/s,
+{change}- the field: cell velocities (x, y) in m/s, unscaled; mean speed {float(speed @ mesh.cell_areas / mesh.cell_areas.sum()):.4g} m/s,
   max {float(speed.max()):.4g} m/s. `init cavity` interpolates it onto the case's mesh and scales it
   to flow.mean_speed (the paper: 3e-4 m/s).
 

@@ -12,8 +12,9 @@ mesh:
   fvm_cell_size: 0.004     # 250 x 250 cells minus the obstacle: 60 000 cells
   fem_size: 0.0105         # about 10k FEM nodes
 flow:
-  kind: cavity             # lid (top, +x) driven Stokes flow, no slip on walls and obstacle
-  mean_speed: 3.0e-4       # lambda = v / mean|w| = 0.015 / 3e-4 = 50
+  kind: simplefoam         # the paper's: simpleFoam k-omega SST, lid 2e-2 m/s (+x), nu 1e-6, no slip on walls and
+                           # obstacle, computed by real OpenFOAM (simplefoam_U.SOURCE.md); `cavity` is a Stokes flow
+  mean_speed: 3.0e-4       # scaled to this: lambda = v / mean|w| = 0.015 / 3e-4 = 50
   scale: 1.0
 transport:
   D: null                           # no drift uncertainty in scenario 1 (null: from drift_error, else 0)

@@ -29,13 +29,12 @@ targets:
   seed: 1
   sigma: 5.4772                     # m per control step of 3 s (about 330 m after 3 h)
   coordinates: lonlat
-  areas:                            # a boat lost at a known position (SPEC): people and debris in
-    # three groups within 700 m of it at t = 0. (With groups 3 km apart, alpha = 1e5, i.e. a
-    # potential length sqrt(alpha) = 316 m, leaves the far group unseen while diffusion keeps
-    # feeding the near one: found 798 with compensation against 880 without.)
-    - {kind: gaussian, weight: 3, centre: [14.318, 44.655], sigma: [60.0, 60.0], radius: 0.0}
-    - {kind: gaussian, weight: 1, centre: [14.312, 44.650], sigma: [60.0, 60.0], radius: 0.0}
-    - {kind: gaussian, weight: 1, centre: [14.324, 44.651], sigma: [60.0, 60.0], radius: 0.0}
+  areas:                            # people and debris from a boat lost at night, spread by the time
+    # they were missed: a main group, a second one 4 km south-west, a uniform patch 6 km south-east
+    # (the layout the template first shipped; fixed before any result of the scenario suite was seen)
+    - {kind: gaussian, weight: 3, centre: [14.318, 44.655], sigma: [150.0, 150.0], radius: 0.0}
+    - {kind: gaussian, weight: 1, centre: [14.300, 44.625], sigma: [250.0, 120.0], radius: 0.0}
+    - {kind: uniform, weight: 1, polygon: [[14.330, 44.600], [14.345, 44.600], [14.345, 44.612], [14.330, 44.612]]}
 agents:
   count: 5
   speed: 10.0

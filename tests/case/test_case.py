@@ -133,7 +133,8 @@ def test_init_works_from_an_installed_wheel(tmp_path):
     assert out.returncode == 0, out.stderr[-2000:]
     (wheel,) = wheels.glob("ergosearch-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
-    for t in ("cavity/template.yaml", "unije/template.yaml", "unije/coastline.geojson", "unije/coastline.SOURCE.md"):
+    for t in ("cavity/template.yaml", "cavity/simplefoam_U.npz", "cavity/simplefoam_U.SOURCE.md", "unije/template.yaml",
+              "unije/coastline.geojson", "unije/coastline.SOURCE.md"):
         assert f"ergosearch/templates/{t}" in names
     site = tmp_path / "site"
     zipfile.ZipFile(wheel).extractall(site)

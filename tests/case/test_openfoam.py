@@ -88,3 +88,31 @@ boundary ( walls { type wall; faces ( (3 7 6 2) (0 4 7 3) (2 6 5 1) (1 5 4 0) );
     assert mesh.cell_areas.sum() == pytest.approx(2.35, rel=1e-9)
     assert [p.name for p in mesh.patches] == ["walls", "frontAndBack"]
     shutil.rmtree(case)
+
+
+def test_a_polymesh_that_openfoam_rewrote_in_binary_is_read(openfoam, small_cavity, tmp_path):
+    """foamFormatConvert rewrites the mesh and the fields the way OpenFOAM's utilities write them
+    (binary, label=32, faces as a faceCompactList, patches with inGroups): the same mesh and fields
+    read back, and a run gives the same numbers."""
+    from ergosearch.search.loop import Search
+    from ergosearch.search.setup import effective_settings
+
+    ascii_case = small_cavity
+    binary = tmp_path / "binary"
+    shutil.copytree(ascii_case, binary)
+    out = run(binary, "foamFormatConvert -constant")
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
+    assert b"faceCompactList" in (binary / "constant/polyMesh/faces").read_bytes()[:1500]
+    assert b"inGroups" in (binary / "constant/polyMesh/boundary").read_bytes()
+    assert b"format      binary" in (binary / "constant/polyMesh/owner").read_bytes()[:1500]
+    a, b = read_polymesh(ascii_case / "constant/polyMesh"), read_polymesh(binary / "constant/polyMesh")
+    for name in ("points", "face_offsets", "face_points", "owner", "neighbour"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    assert [(p.name, p.type, p.start, p.n) for p in a.patches] == [(p.name, p.type, p.start, p.n) for p in b.patches]
+    rows = {}
+    for case in (ascii_case, binary):
+        c = Case(case)
+        np.testing.assert_array_equal(c.m0, Case(ascii_case).m0)
+        Search(c, effective_settings(c, None, ["control.duration=40"])).run(restart=True)
+        rows[case] = np.loadtxt(c.layout.metrics, delimiter=",", skiprows=1)
+    np.testing.assert_allclose(rows[binary], rows[ascii_case], rtol=0, atol=1e-12)

@@ -141,3 +141,29 @@ def test_bad_trajectory_files(tmp_path, track):
                               "--set", f"targets.file={dry}"])
     assert out.exit_code == 2 and "dry.nc: no particle in the water" in out.output and "Traceback" not in out.output
     assert sorted(p.name for p in tmp_path.iterdir()) == ["dry.nc", "nolonlat.nc"], "no case folder is left"
+
+
+def test_a_replaced_m0_cannot_match_the_files_particles(case, tmp_path):
+    """0/m replaced in an OpenDrift case: targets taken from the particles would not be drawn from
+    m0, so a run refuses (and says what to do); with targets.source m0 they come from 0/m."""
+    import shutil
+
+    from ergosearch.case.foamfiles import DIM_M, boundary_m
+    from ergosearch.case.settings import SettingsError
+    from ergosearch.io.foamio import write_field
+    from ergosearch.search.setup import target_origin
+
+    own = tmp_path / "own"
+    shutil.copytree(case.path, own)
+    c = Case(own)
+    s = c.settings
+    dom = domain_from_settings(s, c.layout.constant)
+    assert target_origin(c, s, dom)[0] == "opendrift"
+    write_field(c.layout.m0, np.ones(c.mesh.n_cells), boundary_m(c.mesh), DIM_M, location="0")
+    c = Case(own)
+    with pytest.raises(SettingsError, match="not the density of the OpenDrift particles"):
+        target_origin(c, s, dom)
+    r = CliRunner().invoke(app, ["run", str(own), "--set", "control.duration=30"])
+    assert r.exit_code == 2 and "targets.source" in r.output
+    s2 = dict(s, targets=dict(s["targets"], source="m0"))
+    assert target_origin(c, s2, dom)[0] == "m0"

@@ -112,7 +112,7 @@ def test_the_budget_is_exact_with_the_open_sea_and_diffusion():
     rng = np.random.default_rng(3)
     initial = p.mass()
     detected = outflow = 0.0
-    p.sensor = {"kind": "gaussian", "mu": 0.5, "sigma": 0.03, "radius": 0.1}
+    p.sensor = {"kind": "gaussian", "mu": 0.5, "sigma": 0.03, "radius": 0.1, "speed": 0.1}  # crossing 2 s
     for k in range(200):
         detected += p.sense([0.6], [0.5], [0.0], [0.5], [0.01], 0.5)
         outflow += p.advance(0.5 * k, 0.5, rng)

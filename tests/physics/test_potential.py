@@ -292,3 +292,42 @@ def test_point_locator_lives_in_femmesh():
     e, lam = femmesh.PointLocator(p, t).locate(np.array([[0.2, 0.2], [0.9, 0.8], [2.0, 2.0], [np.nan, 0.0]]))
     assert e.tolist() == [0, 1, -1, -1]
     assert np.allclose(lam[0], [0.6, 0.2, 0.2])
+
+
+@pytest.fixture(scope="module")
+def wide_sea():
+    """A 30 km square of water (no obstacle), FEM 500 m, FVM 250 m."""
+    dom = rectangle_domain(30000.0, 30000.0, [], origin=(-15000.0, -15000.0))
+    return triangulate(dom, 500.0), structured_mesh(dom, 250.0)
+
+
+def test_the_far_scale_keeps_distant_probability_pulling(wide_sea):
+    """Two scales: a mass at R pulls the agents like K1(R / sqrt(A)) / (alpha + A) (about 1 / R within
+    sqrt(A)); the paper's single alpha like K1(R / sqrt(alpha)), which is nothing beyond a few sqrt(alpha)."""
+    from scipy.special import k1
+
+    fem, fvm = wide_sea
+    xy, a = fvm.cell_centres[:, :2], fvm.cell_areas
+    m = np.exp(-0.5 * (xy[:, 0] ** 2 + xy[:, 1] ** 2) / 200.0 ** 2)
+    m /= m @ a
+    alpha, far = 1e5, 5000.0 ** 2
+    single = Potential(fem, alpha, xy, a)
+    two = Potential(fem, alpha, xy, a, far_alpha=far)
+    radii = np.array([2000.0, 4000.0, 6000.0])  # well inside the 15 km to the Neumann edges
+    pts = np.column_stack([radii, np.zeros(3)])
+    g2 = two.gradient(two.solve(m), pts)
+    g1 = single.gradient(single.solve(m), pts)
+    assert np.all(g2[:, 0] < 0)  # toward the mass
+    mag2 = np.hypot(*g2.T)
+    expected = far / (alpha + far) * k1(radii / np.sqrt(far)) / (2 * np.pi * far ** 1.5)  # a point mass, free space
+    np.testing.assert_allclose(mag2, expected, rtol=0.1)
+    # how the pull falls from 2 to 6 km: K1 of sqrt(A) (a fifth) against K1 of sqrt(alpha) (some 1e-6)
+    mag1 = np.hypot(*g1.T)
+    assert mag2[2] / mag2[0] > 0.15 and mag1[2] / mag1[0] < 1e-4
+    # both parts keep the integral of the load (m as the FEM sees it), so their weighted sum does
+    assert two.integral(two.solve(m)) == pytest.approx(single.integral(single.solve(m)), rel=1e-9)
+    # near the mass both scales pull alike: the paper's behaviour there, to within the weights
+    near = np.array([[300.0, 0.0]])
+    ratio = np.hypot(*two.gradient(two.solve(m), near).T) / np.hypot(*single.gradient(single.solve(m), near).T)
+    # (alpha grad u_alpha + A grad u_A) / (alpha + A) against grad u_alpha: both parts ~ M / (2 pi r) near the mass
+    assert 0.9 < ratio[0] * (alpha + far) / (2 * alpha) < 2.2

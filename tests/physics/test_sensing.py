@@ -7,8 +7,8 @@ import pytest
 
 from ergosearch.physics.sensing import Sensing, apply_sink, pair_exposure, point_exposure, sensing_rate, sensor_reach
 
-CAMERA = {"kind": "camera", "mu": 0.75, "width": 160.0, "length": 90.0}
-GAUSS = {"kind": "gaussian", "mu": 0.8, "sigma": 0.015, "radius": 0.015}
+CAMERA = {"kind": "camera", "mu": 0.75, "width": 160.0, "length": 90.0, "speed": 10.0}
+GAUSS = {"kind": "gaussian", "mu": 0.8, "sigma": 0.015, "radius": 0.015, "speed": 0.015}
 GAMMA_B = -math.log(1 - 0.75) / 9 * 0.75
 GAMMA_A = -math.log(1 - 0.8) / 2 * 0.8
 
@@ -97,7 +97,7 @@ def test_circling_agents():
     (CAMERA, 200.0, 10.0, 40.0, 0.1),       # arcs of up to 4 rad
     (GAUSS, 0.02, 0.015, 0.2, 1.5),         # cavity
     (GAUSS, 0.03, 0.015, 8.0, 1.5),         # arcs of up to 12 rad (almost two turns)
-    ({"kind": "gaussian", "mu": 0.5, "sigma": 1.0, "radius": 3.0}, 4.0, 1.0, 3.0, 1.0),  # wide truncation
+    ({"kind": "gaussian", "mu": 0.5, "sigma": 1.0, "radius": 3.0, "speed": 1.0}, 4.0, 1.0, 3.0, 1.0),  # wide truncation
 ])
 def test_exposure_along_arcs_matches_brute_force(sensor, scale, v, dt, wmax):
     rng = np.random.default_rng(7)
@@ -131,9 +131,9 @@ def test_nearly_straight_arcs_are_continuous(sensor, scale, origin, v, dt):
 
 @pytest.mark.parametrize("sensor,state,dt,points,rel", [
     (GAUSS, (0.0, 0.0, 0.4, 0.9, 0.015), 3.0, [[0.004, 0.003], [-0.008, 0.012], [0.011, -0.002]], 3e-6),
-    ({"kind": "gaussian", "mu": 0.5, "sigma": 1.0, "radius": 3.0}, (0.0, 0.0, 0.4, 0.3, 1.0), 6.0,
+    ({"kind": "gaussian", "mu": 0.5, "sigma": 1.0, "radius": 3.0, "speed": 1.0}, (0.0, 0.0, 0.4, 0.3, 1.0), 6.0,
      [[1.0, 0.5], [2.0, 2.5], [0.0, 0.0]], 1e-7),
-    ({"kind": "gaussian", "mu": 0.5, "sigma": 1.0, "radius": 5.0}, (0.0, 0.0, -1.0, -0.2, 1.0), 9.0,
+    ({"kind": "gaussian", "mu": 0.5, "sigma": 1.0, "radius": 5.0, "speed": 1.0}, (0.0, 0.0, -1.0, -0.2, 1.0), 9.0,
      [[1.0, -0.5], [-2.0, -4.5], [3.0, 1.0]], 1e-7),
 ])
 def test_gaussian_arc_quadrature_is_converged(sensor, state, dt, points, rel):
@@ -219,3 +219,42 @@ def test_consecutive_periods_do_not_double_count(sensor, v, dt, omega):
     one = dense(*s0, t=2 * dt)
     assert one.max() > 0.5 * sensing_rate(sensor, [[0.0, 0.0]])[0] * dt
     np.testing.assert_allclose(two, one, rtol=1e-9, atol=1e-12 * one.max())
+
+
+def test_rates_are_set_by_the_crossing_time_of_the_actual_footprint_and_speed():
+    from ergosearch.physics.sensing import crossing_time, peak_rate
+    from ergosearch.physics.sensing import check_sensor
+
+    # the templates' numbers: 2 r_d / v = 0.03 / 0.015 = 2 s and L / v = 90 / 10 = 9 s (the paper's divisors)
+    assert crossing_time(check_sensor(GAUSS)) == pytest.approx(2.0)
+    assert crossing_time(check_sensor(CAMERA)) == pytest.approx(9.0)
+    assert peak_rate(check_sensor(CAMERA)) == pytest.approx(GAMMA_B, rel=1e-15)
+    # another speed or footprint: the divisor follows (not 9 s)
+    fast = dict(CAMERA, speed=20.0)
+    assert peak_rate(check_sensor(fast)) == pytest.approx(-math.log(0.25) / 4.5 * 0.75, rel=1e-15)
+    long = dict(CAMERA, length=180.0)
+    assert peak_rate(check_sensor(long)) == pytest.approx(GAMMA_B / 2, rel=1e-15)
+    # so a straight pass collects the same exposure whatever the speed
+    for sensor in (CAMERA, fast):
+        e = pair_exposure(sensor, 0.0, 0.0, -300.0, 0.0, 0.0, 0.0, sensor["speed"], 600.0 / sensor["speed"])
+        assert e == pytest.approx(-math.log(0.25) * 0.75, rel=1e-9)
+    with pytest.raises(ValueError, match="speed"):
+        check_sensor({k: v for k, v in CAMERA.items() if k != "speed"})
+
+
+@pytest.mark.parametrize("sensor", [CAMERA, GAUSS, dict(CAMERA, speed=3.0, width=40.0),
+                                    {"kind": "gaussian", "mu": 0.6, "sigma": 2.0, "radius": 5.0, "speed": 4.0}])
+def test_per_pass_rate_detects_with_exactly_mu_on_one_straight_pass(sensor):
+    s = dict(sensor, rate="per_pass")
+    v = s["speed"]
+    reach = sensor_reach(s)
+    # a straight pass through the point, from well before to well after the footprint
+    e = pair_exposure(s, 0.0, 0.0, -3 * reach, 0.0, 0.0, 0.0, v, 6 * reach / v)
+    assert 1.0 - math.exp(-e) == pytest.approx(s["mu"], rel=1e-9)
+    # the paper's rate gives less than mu per pass: 0.646 (camera, mu 0.75) and 0.668 (gaussian r_d = sigma, 0.8)
+    e_paper = pair_exposure(sensor, 0.0, 0.0, -3 * reach, 0.0, 0.0, 0.0, v, 6 * reach / v)
+    assert 1.0 - math.exp(-e_paper) < s["mu"]
+    if sensor is CAMERA:
+        assert 1.0 - math.exp(-e_paper) == pytest.approx(1 - 0.25 ** 0.75, rel=1e-9)
+    if sensor is GAUSS:
+        assert 1.0 - math.exp(-e_paper) == pytest.approx(0.668, abs=5e-4)

@@ -97,11 +97,13 @@ def test_static_baseline_keeps_m_in_place(small_case):
 
 @pytest.mark.slow
 def test_cavity_scenario_reproduces_the_papers_result(cavity_case, tmp_path):
-    """Issue 4 acceptance, the paper's scenario 1 at T = 900 s: the dynamic method finds at least
-    1.3x the targets of the static baseline, its eta tracks kappa within 0.05 at every step, and the
-    baseline's eta overstates kappa by at least 0.1 at the end."""
+    """The paper's scenario 1 at T = 900 s with the paper's flow (simpleFoam k-omega SST, shipped with
+    the template): the dynamic method finds at least 1.4x the targets of the static baseline at T
+    and 1.3x at 300 and 600 s (the paper: about 1.5x throughout), its eta tracks kappa within 0.05 at
+    every step, and the baseline's eta overstates kappa by at least 0.1 at the end."""
     import shutil
 
+    assert Case(cavity_case).settings["flow"]["kind"] == "simplefoam"
     rows = {}
     for method in ("dynamic", "static"):
         case = tmp_path / method
@@ -111,6 +113,42 @@ def test_cavity_scenario_reproduces_the_papers_result(cavity_case, tmp_path):
         rows[method] = _metrics(case)
     dyn, st = rows["dynamic"], rows["static"]
     assert dyn["time"][-1] == pytest.approx(900.0) and st["time"][-1] == pytest.approx(900.0)
-    assert dyn["kappa"][-1] / st["kappa"][-1] >= 1.3
+    at = {t: int(np.argmin(np.abs(dyn["time"] - t))) for t in (300.0, 600.0, 900.0)}
+    ratio = {t: dyn["kappa"][i] / st["kappa"][i] for t, i in at.items()}
+    print("kappa dynamic / static:", {t: round(r, 3) for t, r in ratio.items()})
+    assert ratio[900.0] >= 1.4 and ratio[300.0] >= 1.3 and ratio[600.0] >= 1.3
     assert np.abs(dyn["eta"] - dyn["kappa"]).max() <= 0.05
     assert st["eta"][-1] - st["kappa"][-1] >= 0.1
+
+
+@pytest.mark.slow
+def test_a_users_own_flow_and_m0_keep_eta_on_kappa(cavity_case, tmp_path):
+    """A cavity case at the paper's size with a user-written 0/U (a smooth vortex that vanishes on the
+    walls) and 0/m (two blobs where no target area is): the targets come from that m0, and the
+    dynamic method's eta tracks kappa within 0.05 at every step."""
+    import shutil
+
+    from ergosearch.case.foamfiles import DIM_M, DIM_U, boundary_m, boundary_u
+    from ergosearch.io.foamio import write_field
+
+    case = tmp_path / "own"
+    shutil.copytree(cavity_case, case, ignore=shutil.ignore_patterns("postProcessing", "[1-9]*", "cache"))
+    c = Case(case)
+    x, y = c.mesh.cell_centres[:, 0], c.mesh.cell_centres[:, 1]
+    s, cs = np.sin(np.pi * x), np.sin(np.pi * y)
+    u = np.zeros((c.mesh.n_cells, 3))  # psi = 1e-3 / pi sin^2(pi x) sin^2(pi y): u = dpsi/dy, v = -dpsi/dx
+    u[:, 0] = 2e-3 * s ** 2 * cs * np.cos(np.pi * y)
+    u[:, 1] = -2e-3 * cs ** 2 * s * np.cos(np.pi * x)
+    write_field(c.layout.u0, u, boundary_u(c.mesh), DIM_U, location="0")
+    m = np.exp(-((x - 0.3) ** 2 + (y - 0.45) ** 2) / (2 * 0.06 ** 2)) + 0.5 * np.exp(
+        -((x - 0.6) ** 2 + (y - 0.15) ** 2) / (2 * 0.04 ** 2))
+    write_field(c.layout.m0, m / (m @ c.mesh.cell_areas), boundary_m(c.mesh), DIM_M, location="0")
+    c = Case(case)
+    search = Search(c, effective_settings(c, None, []))
+    assert search.targets_from == "m0"
+    search.run(restart=True)
+    dyn = _metrics(case)
+    assert dyn["time"][-1] == pytest.approx(900.0) and dyn["kappa"][-1] > 0.5
+    print(f"own U and m0: kappa {dyn['kappa'][-1]:.3f}, eta {dyn['eta'][-1]:.3f}, "
+          f"max |eta - kappa| {np.abs(dyn['eta'] - dyn['kappa']).max():.3f}")
+    assert np.abs(dyn["eta"] - dyn["kappa"]).max() <= 0.05

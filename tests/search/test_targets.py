@@ -191,3 +191,61 @@ def test_brownian_spread(sea):
     assert np.all(np.abs(var - k * sigma ** 2) < tol)
     assert np.all(np.abs(tg.xy.mean(axis=0)) < 3 * math.sqrt(k * sigma ** 2 / n))
     assert tg.n_water == n
+
+
+def test_points_drawn_in_cells_are_uniform_inside_them(sea):
+    from ergosearch.search.targets import sample_in_cells
+
+    dom, mesh = sea
+    rng = np.random.default_rng(4)
+    cells = rng.integers(0, mesh.n_cells, 20000)
+    xy = sample_in_cells(mesh, cells, rng)
+    local = (xy - mesh.cell_centres[cells, :2]) / 20.0  # in units of the cell, centred
+    assert np.abs(local).max() <= 0.5
+    # uniform: each quarter of a cell holds a quarter of the points (3 sigma of a binomial)
+    q = (local[:, 0] > 0) & (local[:, 1] > 0)
+    assert abs(q.mean() - 0.25) < 3 * math.sqrt(0.25 * 0.75 / len(q))
+    # the generic path (any polyMesh: fan triangles of the back face) gives points in the same cells
+    from ergosearch.mesh.fvmesh import FvMesh
+
+    generic = FvMesh(mesh.points, mesh.face_offsets, mesh.face_points, mesh.owner, mesh.neighbour, mesh.patches)
+    generic.grid = None
+    import ergosearch.search.targets as tmod
+
+    orig = tmod.infer_grid
+    tmod.infer_grid = lambda m: None
+    try:
+        g = sample_in_cells(generic, cells[:2000], rng)
+    finally:
+        tmod.infer_grid = orig
+    gl = (g - mesh.cell_centres[cells[:2000], :2]) / 20.0
+    assert np.abs(gl).max() <= 0.5 + 1e-12
+    assert abs(((gl[:, 0] > 0) & (gl[:, 1] > 0)).mean() - 0.25) < 3 * math.sqrt(0.25 * 0.75 / 2000)
+
+
+def test_targets_come_from_the_cases_own_m0(small_cavity):
+    """A user's 0/m that is not the density of targets.areas: the run's targets are drawn from it."""
+    from ergosearch.case.foamfiles import DIM_M, boundary_m
+    from ergosearch.io.foamio import write_field
+    from ergosearch.search.loop import Search
+    from ergosearch.search.setup import target_origin
+
+    c = Case(small_cavity)
+    s = c.settings
+    dom = domain_from_settings(s, c.layout.constant)
+    assert target_origin(c, s, dom)[0] == "areas"  # init's own m0: the areas
+    xy = c.mesh.cell_centres[:, :2]
+    m = np.where((xy[:, 0] < 0.5) & (xy[:, 1] < 0.5), 1.0, 0.0) + np.where(xy[:, 0] > 0.85, 3.0, 0.0)
+    write_field(c.layout.m0, m, boundary_m(c.mesh), DIM_M, location="0")
+    c = Case(small_cavity)
+    origin, note = target_origin(c, s, dom)
+    assert origin == "m0" and "not the density of targets.areas" in note
+    search = Search(c, s)
+    search.reset()
+    txy = search.targets.xy
+    a = c.mesh.cell_areas
+    share = float(np.dot(m * a, xy[:, 0] > 0.85) / np.dot(m, a))  # m0's mass in the right strip
+    n = len(txy)
+    assert abs(np.mean(txy[:, 0] > 0.85) - share) < 3 * math.sqrt(share * (1 - share) / n)
+    inside = ((txy[:, 0] < 0.5) & (txy[:, 1] < 0.5)) | (txy[:, 0] > 0.85 - 0.02)
+    assert inside.all()  # nothing where m0 is 0 (the cells of the strip reach half a cell beyond x = 0.85)
