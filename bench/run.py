@@ -1,8 +1,12 @@
 """ergosearch benchmarks: medians of several runs, printed as a table and written to JSON.
 
-    python bench/run.py [--repeat N] [--only NAME ...] [--out bench/results/bench.json]
+    python bench/run.py [--repeat N] [--only NAME ...] [--load both|quiet|busy] [--out bench/results/bench.json]
 
-Each benchmark times ergosearch and, where there is one, its baseline in the same run.
+Each benchmark times ergosearch and, where there is one, its baseline in the same run. The main
+benchmarks (LOADED: the transport kernel, the control step, the cavity scenario, the Unije mission)
+run twice in the same run by default: quiet, and with one busy competing process per core that the
+benchmark starts and stops itself (bench/load.py); each row under load is named "... [busy]" and
+carries `busy_over_quiet`, the ratio of its median to the quiet one's.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from ergosearch.case.builder import build_case
 from ergosearch.case.folder import Case
 from ergosearch.io.foamio import read_field, write_field
 from benchcases import case_in
+from load import competing_load, cores
 from transport import bench_transport
 from potential import bench_potential
 from step import bench_cavity_scenario, bench_step, bench_unije_mission
@@ -80,6 +85,9 @@ BENCHMARKS = {"init": bench_init, "field_io": bench_field_io, "potential": bench
               "unije_mission": bench_unije_mission}
 
 
+LOADED = ("transport", "step", "cavity_scenario", "unije_mission")
+
+
 def _t(seconds: float) -> str:
     return f"{seconds:.3f} s" if seconds >= 1 else f"{1000 * seconds:.3f} ms"
 
@@ -88,6 +96,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--only", nargs="*", choices=sorted(BENCHMARKS))
+    ap.add_argument("--load", choices=("both", "quiet", "busy"), default="both",
+                    help="the main benchmarks quiet, under one busy process per core, or both (default)")
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "bench.json")
     args = ap.parse_args()
     console = Console()
@@ -96,16 +106,32 @@ def main() -> int:
         work = Path(tmp)
         for name in args.only or list(BENCHMARKS):
             rep = 3 if name == "init" else args.repeat
-            with console.status(f"benchmark {name}"):
-                results += BENCHMARKS[name](rep, work)
-    table = Table(title="ergosearch benchmarks (median of runs)")
-    for col in ("benchmark", "median", "min", "runs", "target", "ok"):
+            modes = (("quiet", "busy") if args.load == "both" else (args.load,)) if name in LOADED else ("quiet",)
+            quiet_rows: list[dict] = []
+            for mode in modes:
+                with console.status(f"benchmark {name} ({mode})"):
+                    if mode == "quiet":
+                        rows = BENCHMARKS[name](rep, work)
+                    else:
+                        with competing_load() as procs:
+                            rows = BENCHMARKS[name](rep, work)
+                        for k, r in enumerate(rows):  # paired with the quiet run's row in the same place
+                            r.update(name=f"{r['name']} [busy]", load=f"{len(procs)} busy processes")
+                            if k < len(quiet_rows):
+                                r["busy_over_quiet"] = statistics.median(r["seconds"]) / statistics.median(
+                                    quiet_rows[k]["seconds"])
+                    if mode == "quiet":
+                        quiet_rows = rows
+                results += rows
+    table = Table(title=f"ergosearch benchmarks (median of runs; [busy]: with {cores()} competing busy processes)")
+    for col in ("benchmark", "median", "min", "runs", "target", "ok", "busy / quiet"):
         table.add_column(col)
     for r in results:
         r["median_s"] = statistics.median(r["seconds"])
         ok = "" if r["target_s"] is None else ("yes" if r["median_s"] <= r["target_s"] else "NO")
         table.add_row(r["name"], _t(r["median_s"]), _t(min(r["seconds"])), str(len(r["seconds"])),
-                      "" if r["target_s"] is None else _t(r["target_s"]), ok)
+                      "" if r["target_s"] is None else _t(r["target_s"]), ok,
+                      f"{r['busy_over_quiet']:.2f}x" if "busy_over_quiet" in r else "")
     console.print(table)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     meta = {"date": time.strftime("%Y-%m-%d %H:%M:%S"), "machine": platform.machine(),

@@ -5,6 +5,7 @@ back), and the kernel on 4x and 16x the cells (cost per cell and substep: linear
 from __future__ import annotations
 
 import os
+import shutil
 import statistics
 import subprocess
 import sys
@@ -64,6 +65,7 @@ def _kernel_times(case: Path, runs: int, snapshots: slice = slice(None), scheme:
 def _foam_round_trip(case: Path, work: Path, runs: int) -> list[float]:
     """The paper's way, per control period: write m as T, run scalarTransportFoam from 0 to dt with
     deltaT = dt/10 on the case's fluxes (phi written once), read T back."""
+    shutil.rmtree(work / "foam-round-trip", ignore_errors=True)  # a second run (under load) starts afresh
     run_case = openfoam.copy_case(case, work / "foam-round-trip")
     c = Case(run_case)
     mesh = c.mesh
