@@ -4,22 +4,17 @@ computer with its own software, gives a search planner)."""
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 import time
 from contextlib import contextmanager
 from typing import Iterator
 
+from ergosearch.runtime import cores
+
+__all__ = ["competing_load", "cores"]
+
 BUSY = "while True: pass"
-
-
-def cores() -> int:
-    """The cores this process may run on."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover (not Linux)
-        return os.cpu_count() or 1
 
 
 @contextmanager

@@ -8,7 +8,7 @@ import ctypes
 import os
 import sys
 
-__all__ = ["configure"]
+__all__ = ["configure", "cores"]
 
 _limits = None  # the threadpoolctl limiter in force (kept so that it is not collected)
 
@@ -44,3 +44,11 @@ def _return_freed_memory() -> None:
         libc.mallopt(-1, 8 << 20)  # M_TRIM_THRESHOLD: give back heap tops beyond 8 MiB
     except (OSError, AttributeError):
         pass
+
+
+def cores() -> int:
+    """The cores this process may run on (its affinity), not the machine's count."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover (not Linux)
+        return os.cpu_count() or 1

@@ -151,7 +151,7 @@ def _build(s: dict, tdir: Path, root: Path, dest: Path, say: Callable[[str], Non
                                 f"domain's {tuple(round(v, 9) for v in domain.outer.bounds)}; use flow.kind cavity "
                                 "(Stokes) or your own 0/U for another domain")
         snaps = Snapshots(np.array([0.0]), lattice_flow(fvm, field, s["flow"]["mean_speed"])[None])
-        notes.append(("flow", f"simpleFoam k-omega SST field of {tdir.name} ({len(field['u'])} cells), put on this "
+        notes.append(("flow source", f"simpleFoam k-omega SST field of {tdir.name} ({len(field['u'])} cells), put on this "
                               f"mesh and scaled to {s['flow']['mean_speed']:g} m/s (provenance: {SHIPPED_FLOW_NOTE})"))
     elif kind == "cavity":
         u0 = cavity_flow(fvm, fem, s["flow"]["mean_speed"], walls=domain.outer_patch)

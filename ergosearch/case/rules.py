@@ -14,7 +14,7 @@ from ergosearch.domain.geojson import area_from_mapping
 from ergosearch.domain.geometry import Domain, Projection, geojson_domain, rectangle_domain
 
 __all__ = ["domain_from_settings", "areas_in_metres", "diffusion", "run_diffusion", "resolve_base", "default_base",
-           "mission_base"]
+           "mission_base", "takes_off_from_base"]
 
 
 def domain_from_settings(s: dict, folder: Path, coastline: str | None = None) -> Domain:
@@ -101,3 +101,9 @@ def mission_base(s: dict, domain: Domain) -> tuple[float, float]:
     tol = 2 * float(s["agents"]["min_turn_radius"]) + float(s["agents"]["clearance"])
     base = resolve_base(s["mission"]["base"], domain, s["domain"]["kind"] == "geojson", tol)
     return base if base is not None else default_base(domain)
+
+
+def takes_off_from_base(s: dict) -> bool:
+    """Whether the agents use a base: one is set (mission.base), or they take off from the default one
+    (no agents.start). With start states and no base, the default base is only the mission's fallback."""
+    return s["mission"]["base"] is not None or s["agents"]["start"] is None

@@ -42,6 +42,14 @@ class Snapshots:
     velocity: np.ndarray
 
 
+def _scaled(fvm: FvMesh, u: np.ndarray, mean: float) -> np.ndarray:
+    """Cell velocities u (C,3) m/s scaled so that the projected fluxes' reconstructed velocity has
+    area-mean speed `mean` m/s (the flow the transport uses)."""
+    flux, _ = project(fvm, interpolate_to_faces(fvm, u))
+    s = mean_speed(fvm, cell_velocity(fvm, flux))
+    return u * (mean / s) if s > 0 else u
+
+
 def cavity_flow(fvm: FvMesh, fem: FemMesh, mean: float, walls: str = "walls") -> np.ndarray:
     """Cell velocities (C,3) m/s of the lid-driven Stokes flow (lid: the top edge of `walls`, +x),
     scaled so that the projected fluxes' reconstructed velocity has area-mean speed `mean` m/s."""
@@ -52,9 +60,7 @@ def cavity_flow(fvm: FvMesh, fem: FemMesh, mean: float, walls: str = "walls") ->
     flow = lid_driven_stokes(fem.points, fem.triangles, edges[on_top], (1.0, 0.0))
     u = np.zeros((fvm.n_cells, 3))
     u[:, :2] = flow.velocity(fvm.cell_centres[:, :2])
-    flux, _ = project(fvm, interpolate_to_faces(fvm, u))
-    s = mean_speed(fvm, cell_velocity(fvm, flux))
-    return u * (mean / s) if s > 0 else u
+    return _scaled(fvm, u, mean)
 
 
 def lattice_flow(fvm: FvMesh, field: dict, mean: float) -> np.ndarray:
@@ -74,9 +80,7 @@ def lattice_flow(fvm: FvMesh, field: dict, mean: float) -> np.ndarray:
     u = np.zeros((fvm.n_cells, 3))
     for k in range(2):
         u[:, k] = map_coordinates(grid[k], coords, order=1, mode="constant", cval=0.0)
-    flux, _ = project(fvm, interpolate_to_faces(fvm, u))
-    s = mean_speed(fvm, cell_velocity(fvm, flux))
-    return u * (mean / s) if s > 0 else u
+    return _scaled(fvm, u, mean)
 
 
 def far_field(times: np.ndarray, heading_start: float, heading_end: float, variation: float,

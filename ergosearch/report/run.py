@@ -20,7 +20,7 @@ from ergosearch.case import settings as settings_mod
 from ergosearch.case.folder import Case
 from ergosearch.case.layout import CaseLayout
 from ergosearch.case.output import read_csv, read_start, read_time, written_times
-from ergosearch.case.rules import domain_from_settings, mission_base
+from ergosearch.case.rules import domain_from_settings, mission_base, takes_off_from_base
 from ergosearch.domain.geometry import Domain
 from ergosearch.io.foamio import CaseFileError
 from ergosearch.physics.flow import cell_velocity
@@ -125,8 +125,11 @@ class Run:
         return make_potential(self.case, self.settings)
 
     @cached_property
-    def base(self) -> tuple[float, float]:
-        """The run's base in the case frame (m): the mission's rule (mission.base or its default)."""
+    def base(self) -> tuple[float, float] | None:
+        """The run's base in the case frame (m): the mission's rule (mission.base or its default), or
+        None where the agents start from agents.start and no base is set."""
+        if not takes_off_from_base(self.settings):
+            return None
         return mission_base(self.settings, self.domain)
 
     @cached_property

@@ -33,6 +33,7 @@ from rich.console import Console
 from ergosearch.case.folder import Case
 from ergosearch.case.layout import CaseLayout
 from ergosearch.case.output import last_time, read_csv
+from ergosearch.runtime import cores
 from ergosearch.sweep.points import (BASE, ERROR_FILE, LAMBDAS, MARKER, METHODS, Point, SweepError, ensure_base,
                                      is_finished, make_points, prepare_point, read_json, write_json)
 from ergosearch.sweep.results import CSV_NAME, PNG_NAME, collect, plot, write_csv
@@ -99,13 +100,6 @@ def run_point(path: str, params: dict, restart: bool) -> dict:
                 "wall_seconds": time.perf_counter() - t0}
 
 
-def _cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover (not Linux)
-        return os.cpu_count() or 1
-
-
 @contextmanager
 def dask_client(scheduler: str | None = None, workers: int | None = None) -> Iterator[Any]:
     """A dask.distributed Client: to the scheduler at `scheduler` (an address, or a scheduler JSON
@@ -120,7 +114,7 @@ def dask_client(scheduler: str | None = None, workers: int | None = None) -> Ite
             with Client(scheduler) as client:
                 yield client
         return
-    with LocalCluster(n_workers=workers or _cores(), threads_per_worker=1, processes=True, env=dict(THREAD_ENV),
+    with LocalCluster(n_workers=workers or cores(), threads_per_worker=1, processes=True, env=dict(THREAD_ENV),
                       dashboard_address=None, silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
         yield client
 
