@@ -23,10 +23,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from ergosearch.mesh.fvmesh import FvMesh
-from ergosearch.physics.sensing import point_exposure
-from ergosearch.mesh.fvmesh import infer_grid
+from ergosearch.mesh.fvmesh import FvMesh, infer_grid
 from ergosearch.physics.sampler import FlowSampler
+from ergosearch.physics.sensing import point_exposure
+from ergosearch.physics.threads import ThreadChoice
 
 __all__ = ["ParticleField"]
 
@@ -59,6 +59,7 @@ class ParticleField:
         self.xy = np.zeros((0, 2))
         self.w = np.zeros(0)
         self.alive = np.zeros(0, dtype=bool)
+        self.choice = ThreadChoice()  # numba's threads or this one, whichever is faster now (same numbers)
 
     # -- state ---------------------------------------------------------------------------------
     def start(self, m0: np.ndarray) -> None:
@@ -92,7 +93,8 @@ class ParticleField:
 
     def field(self) -> np.ndarray:
         """The cell field (C,) 1/m^2: each cell's particles' probability over its area."""
-        cell = _cells_of(self.xy, self.alive, self.cell_at, self.x0, self.y0, self.h, self.nx, self.ny)
+        with self.choice.using():
+            cell = _cells_of(self.xy, self.alive, self.cell_at, self.x0, self.y0, self.h, self.nx, self.ny)
         ok = cell >= 0
         return np.bincount(cell[ok], self.w[ok], self.n_cells) / self.areas
 
@@ -124,8 +126,9 @@ class ParticleField:
         wt = np.array([c for _, _, c in kk])
         sigma = float(np.sqrt(2.0 * self.D * dt)) if self.D > 0 else 0.0
         noise = rng.standard_normal(self.xy.shape) * sigma if sigma > 0 else np.zeros((1, 2))
-        gone = _advect(self.xy, self.w, self.alive, self.field_grid, k0, k1, wt, float(dt), s.scale, self.x0, self.y0,
-                       self.h, self.nx, self.ny, self.cell_at, self.open, noise, sigma > 0)
+        with self.choice.timed():
+            gone = _advect(self.xy, self.w, self.alive, self.field_grid, k0, k1, wt, float(dt), s.scale, self.x0,
+                           self.y0, self.h, self.nx, self.ny, self.cell_at, self.open, noise, sigma > 0)
         return float(gone)
 
 
@@ -205,3 +208,4 @@ def _advect(xy, wgt, alive, field, k0, k1, wt, dt, scale, x0, y0, h, nx, ny, cel
             alive[p] = False
             gone[p] = wgt[p]
     return gone.sum()
+

@@ -55,6 +55,7 @@ import numpy as np
 
 from ergosearch.physics.budget import checked_field, sense
 from ergosearch.physics.flow import imbalance, open_faces, wall_faces
+from ergosearch.physics.threads import ThreadChoice
 from ergosearch.physics.upwind import gen_advance, lat_advance
 from ergosearch.mesh.fvmesh import FvMesh
 from ergosearch.physics.weno import WenoLattice
@@ -78,7 +79,10 @@ class Transport:
     linearUpwind, any polyMesh), "weno5" (`weno.WenoLattice`: fifth-order WENO-Z + SSP-RK3, lattices
     only) or "auto" (weno5 where the mesh is a lattice). `kernel`: "auto" (the lattice
     kernel where the mesh allows it), "generic" or "lattice". `threads`: numba threads to use
-    (default: all of them from PARALLEL_MIN_CELLS cells on, else 1); results do not depend on it.
+    (default `physics.threads.threads()`; one below PARALLEL_MIN_CELLS cells). With more than one,
+    each period runs in numba's threads or in this one, whichever has been faster lately
+    (`physics.threads.ThreadChoice`: on a busy machine threads wait on each other); the results are
+    the same bit for bit either way.
 
     `step(m, t, dt)` advances m (C,) 1/m^2 from t to t + dt s and returns (m_new, outflow), the
     probability that left through the open sea meanwhile. All that does not change between steps
@@ -101,6 +105,7 @@ class Transport:
         t = np.zeros(1) if times is None else np.atleast_1d(np.asarray(times, dtype=float))
         self.mesh = mesh
         self.threads = threads
+        self.choice = ThreadChoice(1 if mesh.n_cells < PARALLEL_MIN_CELLS and threads is None else threads)
         self.D = float(D)
         self.n_cells = mesh.n_cells
         self.thickness = mesh.thickness
@@ -294,13 +299,8 @@ class Transport:
             return m.copy(), 0.0
         n = self.n_substeps(t, dt)
         self.last_substeps = n
-        before = numba.get_num_threads()
-        threads = self.threads or (before if self.n_cells >= PARALLEL_MIN_CELLS else 1)
-        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-        try:
+        with self.choice.timed(n):
             return self._advance(m, t, dt / n, n)
-        finally:
-            numba.set_num_threads(before)
 
     def _advance(self, m: np.ndarray, t: float, h: float, n: int) -> tuple[np.ndarray, float]:
         if self._weno is not None:
@@ -310,17 +310,17 @@ class Transport:
             L = self._lat
             mm = self._lat_m
             mm[0, L["cell"]] = m
-            outflow = lat_advance(mm, self._lat_g, self._lat_z, float(t), h, n, self.times, L["flux"], L["flags"],
-                                   L["P"], L["h"], L["dz"], L["inv_v"], L["oq"], L["obit"], L["oslot"], L["osign"],
-                                   self.D, self._tiny)
+            outflow = lat_advance(mm, self._lat_g, self._lat_z, float(t), h, n, self.times, L["flux"], L["flags"], L["P"],
+                                  L["h"], L["dz"], L["inv_v"], L["oq"], L["obit"], L["oslot"], L["osign"], self.D,
+                                  self._tiny)
             return mm[0, L["cell"]], outflow / self.thickness
         nc = self.n_cells
         mm = self._m
         mm[0, :nc] = m
-        outflow = gen_advance(mm, self._phi, self._gu, float(t), h, n, self.times, self._flux, self._bflux,
-                               self.D, self._tiny, self._off, self._nb, self._bown, self._ga, self._r, self._ro,
-                               self._c, self._cb, self._inv_v, self.nonorthogonal, self._sign, self._w, self._k,
-                               self._fct, self._q, NONORTH_BUDGET)
+        outflow = gen_advance(mm, self._phi, self._gu, float(t), h, n, self.times, self._flux, self._bflux, self.D,
+                              self._tiny, self._off, self._nb, self._bown, self._ga, self._r, self._ro, self._c, self._cb,
+                              self._inv_v, self.nonorthogonal, self._sign, self._w, self._k, self._fct, self._q,
+                              NONORTH_BUDGET)
         return mm[0, :nc].copy(), outflow / self.thickness
 
     def mass(self, m: np.ndarray) -> float:

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import numpy as np
 import shapely
+from scipy.spatial import cKDTree
 
 from ergosearch.search.clearance import first_admissible, min_distance, sample_arc
 
@@ -45,6 +46,12 @@ N_GRID = 21  # turn rates tried besides the desired one, evenly over [-omega_max
 INTERP_FRACTION = 0.005  # the sampling bound is kept below this fraction of delta
 MAX_SEARCH_NODES = 200_000  # left/right assignments tried by start() before giving up
 MAX_CELLS = 250_000  # above this the boundary look-up queries the STRtree each time
+
+
+def _others(idx: list[int], i: int) -> np.ndarray:
+    """The sorted neighbour indices `idx` of agent i without i itself."""
+    a = np.asarray(idx, dtype=np.int64)
+    return a[a != i]
 
 
 def _normal(theta: np.ndarray) -> np.ndarray:
@@ -259,8 +266,7 @@ class Avoidance:
         x, y, th = self.launch_states(base_xy, 2 * (n_up + k) + 6)  # a few more: flown circles may block some
         if n_up:
             centre = np.column_stack([x, y]) + self.r_min * _normal(th) - self._origin
-            sep = np.hypot(centre[:, None, 0] - self._centres[None, :, 0], centre[:, None, 1] - self._centres[None, :, 1])
-            ok = sep.min(axis=1) >= 2 * self.r_min + self.clearance + 2 * self._margin
+            ok = cKDTree(self._centres).query(centre)[0] >= 2 * self.r_min + self.clearance + 2 * self._margin
             x, y, th = x[ok], y[ok], th[ok]
         return x[:k], y[:k], th[:k]
 
@@ -333,8 +339,8 @@ class Avoidance:
         sides = self._sides.copy()
         out = plan_w.copy()
         self.fallback = np.ones(n, dtype=bool)
-        close = np.hypot(z[:, None, 0] - z[None, :, 0], z[:, None, 1] - z[None, :, 1]) < self._near
-        np.fill_diagonal(close, False)
+        # the agents near each one, by a k-d tree (a swarm of n has O(n) close pairs, not n^2)
+        near = cKDTree(z).query_ball_point(z, self._near, return_sorted=True) if n else []
         pts = np.empty((self.n_sub + 1, 2))
         cands = np.empty(N_GRID + 1)
         for i in range(n):
@@ -342,7 +348,7 @@ class Avoidance:
             cands[1:] = self._grid[np.argsort(np.abs(self._grid - wd[i]), kind="stable")]
             k, side, cx, cy = first_admissible(
                 cands, z[i, 0], z[i, 1], theta[i], self.v, self.dt, self.n_sub, self._geo,
-                self._local_segments(z[i]), plan, plan_w, centres, np.flatnonzero(close[i]), pts)
+                self._local_segments(z[i]), plan, plan_w, centres, _others(near[i], i), pts)
             if k < 0:
                 continue  # fly the committed circle (already planned)
             out[i] = plan_w[i] = cands[k]

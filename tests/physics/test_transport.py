@@ -18,6 +18,7 @@ from ergosearch.mesh.fvmesh import FvMesh, structured_mesh
 from ergosearch.domain.geometry import Domain, rectangle_domain
 from ergosearch.case.openfoam import copy_case, prepare_scalar_transport, read_T, run
 from ergosearch.physics.budget import MassBudget, sense
+from ergosearch.physics.threads import ThreadChoice
 from ergosearch.physics.transport import Transport
 
 
@@ -321,16 +322,23 @@ def test_a_uniform_field_stays_uniform_in_a_closed_domain(cavity_case):
     assert np.abs(m - 1.0).max() < 1e-12 and out == 0.0
 
 
-def test_results_do_not_depend_on_the_thread_count(rotation):
+@pytest.mark.parametrize("scheme, kernel", [("linear", "lattice"), ("linear", "generic"), ("weno5", "lattice")])
+def test_results_do_not_depend_on_the_thread_count(rotation, scheme, kernel):
+    """One thread and numba's threads (the two ways `ThreadChoice` picks from) give the same bits."""
     mesh, flux, _ = rotation
     m0 = zalesak(mesh)
     res = {}
-    for n in (1, numba.config.NUMBA_NUM_THREADS):
-        for kernel in ("lattice", "generic"):
-            tr = Transport(mesh, flux, None, 1e-5, kernel=kernel, threads=n)
-            res[n, kernel] = tr.step(m0, 0.0, 5.0)[0]
-    for (n, kernel), m in res.items():
-        np.testing.assert_array_equal(m, res[1, kernel])
+    for way in ("serial", "parallel", "measured"):
+        tr = Transport(mesh, flux, None, 1e-5, kernel=kernel, scheme=scheme)
+        tr.choice = ThreadChoice(max(2, numba.config.NUMBA_NUM_THREADS), way=way)
+        m = m0
+        for k in range(12):  # "measured" tries both ways in its first calls
+            m = tr.step(m, 5.0 * k, 5.0)[0]
+        res[way] = m
+        assert (tr.choice.parallel_calls > 0) == (way != "serial")
+        assert (tr.choice.serial_calls > 0) == (way != "parallel")
+    np.testing.assert_array_equal(res["parallel"], res["serial"])
+    np.testing.assert_array_equal(res["measured"], res["serial"])
 
 
 # -- bad input ------------------------------------------------------------------------------------
