@@ -1,12 +1,14 @@
 """ergosearch benchmarks: medians of several runs, printed as a table and written to JSON.
 
-    python bench/run.py [--repeat N] [--only NAME ...] [--load both|quiet|busy] [--out bench/results/bench.json]
+    python bench/run.py [--repeat N] [--only NAME ...] [--load all|both|quiet|busy|runs] [--out FILE]
 
 Each benchmark times ergosearch and, where there is one, its baseline in the same run. The main
 benchmarks (LOADED: the transport kernel, the control step, the cavity scenario, the Unije mission)
-run twice in the same run by default: quiet, and with one busy competing process per core that the
-benchmark starts and stops itself (bench/load.py); each row under load is named "... [busy]" and
-carries `busy_over_quiet`, the ratio of its median to the quiet one's.
+run three times in the same run by default: quiet; with one busy competing process per core; and
+with two other ergosearch runs alongside (the cavity scenario, over and over); the benchmark starts
+and stops the load itself (bench/load.py). Rows under load are named "... [busy]" / "... [2 runs]"
+and carry `over_quiet`, the ratio of their median to the quiet one's (and `target_ratio`: 2.5 busy,
+3 with the runs). The scale benchmarks (bench/scale.py: a 1M-cell mission, 50 UAVs) run quiet.
 """
 
 from __future__ import annotations
@@ -32,7 +34,8 @@ from ergosearch.case.builder import build_case
 from ergosearch.case.folder import Case
 from ergosearch.io.foamio import read_field, write_field
 from benchcases import case_in
-from load import competing_load, cores
+from load import competing_load, competing_runs, cores
+from scale import bench_mission_1m, bench_swarm50
 from transport import bench_transport
 from potential import bench_potential
 from step import bench_cavity_scenario, bench_step, bench_unije_mission
@@ -82,10 +85,13 @@ def bench_field_io(repeat: int, work: Path) -> list[dict]:
 
 BENCHMARKS = {"init": bench_init, "field_io": bench_field_io, "potential": bench_potential, "step": bench_step,
               "cavity_scenario": bench_cavity_scenario, "transport": bench_transport,
-              "unije_mission": bench_unije_mission}
+              "unije_mission": bench_unije_mission, "swarm50": bench_swarm50, "mission_1m": bench_mission_1m}
 
 
 LOADED = ("transport", "step", "cavity_scenario", "unije_mission")
+LOADS = {"all": ("quiet", "busy", "runs"), "both": ("quiet", "busy"), "quiet": ("quiet",), "busy": ("busy",),
+         "runs": ("runs",)}
+TAGS = {"busy": ("[busy]", 2.5), "runs": ("[2 runs]", 3.0)}  # label of the rows, target ratio to quiet
 
 
 def _t(seconds: float) -> str:
@@ -96,8 +102,9 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--only", nargs="*", choices=sorted(BENCHMARKS))
-    ap.add_argument("--load", choices=("both", "quiet", "busy"), default="both",
-                    help="the main benchmarks quiet, under one busy process per core, or both (default)")
+    ap.add_argument("--load", choices=sorted(LOADS), default="all",
+                    help="the main benchmarks quiet, under one busy process per core, with two other ergosearch "
+                         "runs, or all three (default; both: quiet and busy)")
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "bench.json")
     args = ap.parse_args()
     console = Console()
@@ -106,32 +113,36 @@ def main() -> int:
         work = Path(tmp)
         for name in args.only or list(BENCHMARKS):
             rep = 3 if name == "init" else args.repeat
-            modes = (("quiet", "busy") if args.load == "both" else (args.load,)) if name in LOADED else ("quiet",)
+            modes = LOADS[args.load] if name in LOADED else ("quiet",)
             quiet_rows: list[dict] = []
             for mode in modes:
                 with console.status(f"benchmark {name} ({mode})"):
                     if mode == "quiet":
                         rows = BENCHMARKS[name](rep, work)
-                    else:
-                        with competing_load() as procs:
-                            rows = BENCHMARKS[name](rep, work)
-                        for k, r in enumerate(rows):  # paired with the quiet run's row in the same place
-                            r.update(name=f"{r['name']} [busy]", load=f"{len(procs)} busy processes")
-                            if k < len(quiet_rows):
-                                r["busy_over_quiet"] = statistics.median(r["seconds"]) / statistics.median(
-                                    quiet_rows[k]["seconds"])
-                    if mode == "quiet":
                         quiet_rows = rows
+                    else:
+                        load = competing_load() if mode == "busy" else competing_runs(work)
+                        with load as procs:
+                            rows = BENCHMARKS[name](rep, work)
+                        tag, target = TAGS[mode]
+                        what = f"{len(procs)} busy processes" if mode == "busy" else f"{len(procs)} ergosearch runs"
+                        for k, r in enumerate(rows):  # paired with the quiet run's row in the same place
+                            r.update(name=f"{r['name']} {tag}", load=what, target_ratio=target)
+                            if k < len(quiet_rows):
+                                r["over_quiet"] = statistics.median(r["seconds"]) / statistics.median(
+                                    quiet_rows[k]["seconds"])
+                                r["ratio_ok"] = r["over_quiet"] <= target
                 results += rows
-    table = Table(title=f"ergosearch benchmarks (median of runs; [busy]: with {cores()} competing busy processes)")
-    for col in ("benchmark", "median", "min", "runs", "target", "ok", "busy / quiet"):
+    table = Table(title=f"ergosearch benchmarks (median of runs; [busy]: with {cores()} competing busy processes, "
+                        "[2 runs]: with two other ergosearch runs)")
+    for col in ("benchmark", "median", "min", "runs", "target", "ok", "/ quiet"):
         table.add_column(col)
     for r in results:
         r["median_s"] = statistics.median(r["seconds"])
         ok = "" if r["target_s"] is None else ("yes" if r["median_s"] <= r["target_s"] else "NO")
         table.add_row(r["name"], _t(r["median_s"]), _t(min(r["seconds"])), str(len(r["seconds"])),
                       "" if r["target_s"] is None else _t(r["target_s"]), ok,
-                      f"{r['busy_over_quiet']:.2f}x" if "busy_over_quiet" in r else "")
+                      f"{r['over_quiet']:.2f}x (<= {r['target_ratio']}x)" if "over_quiet" in r else "")
     console.print(table)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     meta = {"date": time.strftime("%Y-%m-%d %H:%M:%S"), "machine": platform.machine(),

@@ -30,6 +30,8 @@ def bench_step(repeat: int, work: Path) -> list[dict]:
     rows = [{"name": f"control step on unije: {k}", "seconds": per[k],
              "target_s": 0.020 if k == "total" else None} for k in COMPONENTS]
     rows[-1]["realtime_factor"] = search.dt / statistics.median(per["total"])
+    ch = search.m_field.transport.choice  # how often the transport ran in numba's threads
+    rows[-1]["transport_parallel_share"] = ch.parallel_calls / max(1, ch.parallel_calls + ch.serial_calls)
     return rows
 
 

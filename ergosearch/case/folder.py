@@ -20,7 +20,7 @@ from ergosearch.io.opendrift import first_time
 from ergosearch.mesh.femmesh import FemMesh, read_msh
 from ergosearch.mesh.fvmesh import FvMesh, read_polymesh
 from ergosearch.physics.currents import Snapshots
-from ergosearch.physics.flow import FluxReport, imbalance, interpolate_to_faces, project
+from ergosearch.physics.flow import FluxReport, Projector, imbalance, interpolate_to_faces
 
 __all__ = ["Case"]
 
@@ -164,9 +164,10 @@ class Case:
                 pass  # a broken cache is rebuilt
         vel = self.velocity()
         out, reps = [], []
+        projector = Projector(self.mesh) if projected else None  # one factorisation for every snapshot
         for u in vel.velocity:
-            if projected:
-                f, rep = project(self.mesh, interpolate_to_faces(self.mesh, u))
+            if projector is not None:
+                f, rep = projector(interpolate_to_faces(self.mesh, u))
             else:
                 f = interpolate_to_faces(self.mesh, u)
                 b = imbalance(self.mesh, f)

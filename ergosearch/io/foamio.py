@@ -199,6 +199,7 @@ def write_surface_field(path: str | Path, internal: np.ndarray, patches: list[tu
 
 
 _LIST_START = re.compile(rb"\A\s*(\d+)\s*\(")
+_BRACKETS = np.frombuffer(b"({)}", dtype=np.uint8)  # opening ones first
 
 
 def _check_list_length(path: Path) -> None:
@@ -219,9 +220,10 @@ def _check_list_length(path: Path) -> None:
     declared = int(m.group(1))
     if re.search(rb"[({]", content):  # entries in brackets (faces) or dictionaries (boundary): count those at depth 0
         a = np.frombuffer(content, dtype=np.uint8)
-        opening = (a == ord("(")) | (a == ord("{"))
-        step = opening.astype(np.int64) - ((a == ord(")")) | (a == ord("}"))).astype(np.int64)
-        depth_before = np.cumsum(step) - step
+        at = np.flatnonzero(np.isin(a, _BRACKETS))  # the brackets only: memory ~ entries, not bytes
+        opening = np.isin(a[at], _BRACKETS[:2])
+        step = np.where(opening, 1, -1).astype(np.int32)
+        depth_before = np.cumsum(step, dtype=np.int64) - step
         count = int(np.count_nonzero(opening & (depth_before == 0)))
     else:
         count = len(content.split())

@@ -25,7 +25,7 @@ from ergosearch.domain.geometry import Projection
 from ergosearch.io.cfcurrents import TIME_TOL, CurrentGrid, sample_grid
 from ergosearch.io.foamio import CaseFileError
 from ergosearch.mesh.femmesh import FemMesh
-from ergosearch.physics.flow import cell_velocity, interpolate_to_faces, mean_speed, project, uniform_flux
+from ergosearch.physics.flow import Projector, cell_velocity, interpolate_to_faces, mean_speed, project, uniform_flux
 from ergosearch.mesh.fvmesh import FvMesh
 from ergosearch.physics.stokes import lid_driven_stokes
 
@@ -102,10 +102,8 @@ def channel_flow(fvm: FvMesh, speed: float, max_speed: float, heading_start: flo
     passages); the transport's projection then makes the capped field divergence-free again."""
     n = int(np.ceil(duration / interval - 1e-9))
     times = np.arange(n + 1) * interval
-    basis = []
-    for direction in ((1.0, 0.0), (0.0, 1.0)):
-        flux, _ = project(fvm, uniform_flux(fvm, direction), open_bc="potential")
-        basis.append(cell_velocity(fvm, flux))
+    projector = Projector(fvm, open_bc="potential")  # one factorisation for both directions
+    basis = [cell_velocity(fvm, projector(uniform_flux(fvm, direction))[0]) for direction in ((1.0, 0.0), (0.0, 1.0))]
     ff = speed * far_field(times, heading_start, heading_end, variation, duration)
     vel = ff[:, 0, None, None] * basis[0][None] + ff[:, 1, None, None] * basis[1][None]
     mag = np.linalg.norm(vel[..., :2], axis=2)

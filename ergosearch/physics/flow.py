@@ -21,6 +21,7 @@ from scipy.sparse.linalg import splu
 from ergosearch.mesh.fvmesh import FvMesh
 
 __all__ = [
+    "Projector",
     "FluxReport",
     "interpolate_to_faces",
     "divergence",
@@ -125,52 +126,61 @@ def _laplacian(mesh: FvMesh, dirichlet_faces: np.ndarray) -> tuple[sp.csc_matrix
     return a, c, cb
 
 
-def project(mesh: FvMesh, flux: np.ndarray, open_bc: str = "flux") -> tuple[np.ndarray, FluxReport]:
-    """Make face fluxes discretely divergence-free: F <- F - c_f (phi_N - phi_P), A phi = -div F.
+class Projector:
+    """Makes face fluxes of one mesh discretely divergence-free: F <- F - c_f (phi_N - phi_P),
+    A phi = -div F. The Laplacian A is assembled and factorised once (SuperLU in symmetric mode
+    with a minimum-degree ordering of A + A^T: A is SPD once one cell of each part without a
+    Dirichlet face is pinned), so that projecting many snapshots costs one pair of triangular
+    solves each; on the Unije mesh at 10 m (1M cells) a factorisation per snapshot took minutes
+    and 3.5 GB.
 
     Walls and empty faces are set to zero flux. `open_bc="flux"` keeps the open-sea fluxes
     (balanced first by a correction proportional to face area); `"potential"` lets them change
-    (zero correction potential outside). Returns the new fluxes and the imbalance report.
-    """
-    if open_bc not in ("flux", "potential"):
-        raise ValueError("open_bc must be 'flux' or 'potential'")
-    f = np.array(flux, dtype=float)
-    f[wall_faces(mesh)] = 0.0
-    f[mesh.empty_mask()] = 0.0
-    before = imbalance(mesh, np.asarray(flux, dtype=float))
-    of = open_faces(mesh)
-    if open_bc == "flux" and len(of):
-        area = np.linalg.norm(mesh.face_areas[of], axis=1)
-        f[of] -= area * (f[of].sum() / area.sum())
-    dir_faces = of if open_bc == "potential" else np.zeros(0, dtype=np.int64)
-    a, c, cb = _laplacian(mesh, dir_faces)
-    rhs = -divergence(mesh, f)
-    phi = _solve_singular(mesh, a, rhs, dir_faces)
-    ni = mesh.n_internal
-    f[:ni] -= c * (phi[mesh.neighbour] - phi[mesh.owner[:ni]])
-    if len(dir_faces):
-        f[dir_faces] += cb * phi[mesh.owner[dir_faces]]
-    f = _sweep_residual(mesh, f, dir_faces)
-    return f, FluxReport(before=before, after=imbalance(mesh, f), max_flux=float(np.abs(f).max(initial=0.0)))
+    (zero correction potential outside)."""
+
+    def __init__(self, mesh: FvMesh, open_bc: str = "flux"):
+        if open_bc not in ("flux", "potential"):
+            raise ValueError("open_bc must be 'flux' or 'potential'")
+        self.mesh, self.open_bc = mesh, open_bc
+        self._walls = np.concatenate([wall_faces(mesh), np.flatnonzero(mesh.empty_mask())])
+        self._open = open_faces(mesh)
+        self._area = np.linalg.norm(mesh.face_areas[self._open], axis=1)
+        self._dir = self._open if open_bc == "potential" else np.zeros(0, dtype=np.int64)
+        a, self._c, self._cb = _laplacian(mesh, self._dir)
+        ncomp, labels = connected_components(a, directed=False)
+        anchored = np.zeros(ncomp, dtype=bool)
+        anchored[labels[mesh.owner[self._dir]]] = True
+        free = np.ones(mesh.n_cells, dtype=bool)
+        for k in np.flatnonzero(~anchored):
+            free[np.flatnonzero(labels == k)[0]] = False
+        self._idx = np.flatnonzero(free)
+        self._a = a[self._idx][:, self._idx].tocsc()
+        self._lu = splu(self._a, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+
+    def __call__(self, flux: np.ndarray) -> tuple[np.ndarray, FluxReport]:
+        """The projected fluxes (F,) m^3/s and the imbalance report."""
+        mesh = self.mesh
+        f = np.array(flux, dtype=float)
+        before = imbalance(mesh, f)
+        f[self._walls] = 0.0
+        if self.open_bc == "flux" and len(self._open):
+            f[self._open] -= self._area * (f[self._open].sum() / self._area.sum())
+        rhs = -divergence(mesh, f)[self._idx]
+        sol = self._lu.solve(rhs)
+        sol += self._lu.solve(rhs - self._a @ sol)  # one step of iterative refinement
+        phi = np.zeros(mesh.n_cells)
+        phi[self._idx] = sol
+        ni = mesh.n_internal
+        f[:ni] -= self._c * (phi[mesh.neighbour] - phi[mesh.owner[:ni]])
+        if len(self._dir):
+            f[self._dir] += self._cb * phi[mesh.owner[self._dir]]
+        f = _sweep_residual(mesh, f, self._dir)
+        return f, FluxReport(before=before, after=imbalance(mesh, f), max_flux=float(np.abs(f).max(initial=0.0)))
 
 
-def _solve_singular(mesh: FvMesh, a: sp.csc_matrix, rhs: np.ndarray, dir_faces: np.ndarray) -> np.ndarray:
-    """Solve A phi = rhs; in each connected part without a Dirichlet face (defined only up to a
-    constant) one cell is pinned to 0."""
-    ncomp, labels = connected_components(a, directed=False)
-    anchored = np.zeros(ncomp, dtype=bool)
-    anchored[labels[mesh.owner[dir_faces]]] = True
-    free = np.ones(mesh.n_cells, dtype=bool)
-    for k in np.flatnonzero(~anchored):
-        free[np.flatnonzero(labels == k)[0]] = False
-    idx = np.flatnonzero(free)
-    af = a[idx][:, idx].tocsc()
-    lu = splu(af)
-    sol = lu.solve(rhs[idx])
-    sol += lu.solve(rhs[idx] - af @ sol)  # one step of iterative refinement
-    phi = np.zeros(mesh.n_cells)
-    phi[idx] = sol
-    return phi
+def project(mesh: FvMesh, flux: np.ndarray, open_bc: str = "flux") -> tuple[np.ndarray, FluxReport]:
+    """One snapshot through a `Projector` (for many snapshots of one mesh, keep the Projector)."""
+    return Projector(mesh, open_bc)(flux)
 
 
 def _sweep_residual(mesh: FvMesh, flux: np.ndarray, sink_faces: np.ndarray) -> np.ndarray:

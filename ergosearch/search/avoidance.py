@@ -42,6 +42,8 @@ from scipy.spatial import cKDTree
 
 from ergosearch.search.clearance import first_admissible, min_distance, sample_arc
 
+DENSE_NEIGHBOURS = 16  # up to this many agents, neighbours by the n x n distances; beyond, by a k-d tree
+
 N_GRID = 21  # turn rates tried besides the desired one, evenly over [-omega_max, omega_max]
 INTERP_FRACTION = 0.005  # the sampling bound is kept below this fraction of delta
 MAX_SEARCH_NODES = 200_000  # left/right assignments tried by start() before giving up
@@ -339,8 +341,7 @@ class Avoidance:
         sides = self._sides.copy()
         out = plan_w.copy()
         self.fallback = np.ones(n, dtype=bool)
-        # the agents near each one, by a k-d tree (a swarm of n has O(n) close pairs, not n^2)
-        near = cKDTree(z).query_ball_point(z, self._near, return_sorted=True) if n else []
+        near = self._neighbours(z)
         pts = np.empty((self.n_sub + 1, 2))
         cands = np.empty(N_GRID + 1)
         for i in range(n):
@@ -348,7 +349,7 @@ class Avoidance:
             cands[1:] = self._grid[np.argsort(np.abs(self._grid - wd[i]), kind="stable")]
             k, side, cx, cy = first_admissible(
                 cands, z[i, 0], z[i, 1], theta[i], self.v, self.dt, self.n_sub, self._geo,
-                self._local_segments(z[i]), plan, plan_w, centres, _others(near[i], i), pts)
+                self._local_segments(z[i]), plan, plan_w, centres, near[i], pts)
             if k < 0:
                 continue  # fly the committed circle (already planned)
             out[i] = plan_w[i] = cands[k]
@@ -359,6 +360,18 @@ class Avoidance:
         self.modified = out != wd
         self._centres, self._sides = centres, sides
         return out
+
+    def _neighbours(self, z: np.ndarray) -> list[np.ndarray]:
+        """For each agent, the sorted indices of the others within `_near` (m): by a k-d tree for
+        a large swarm (O(n log n); a swarm has O(n) close pairs), by the n x n distances for a
+        few agents (cheaper there: 10 us against 100 us for the tree at n = 3)."""
+        n = len(z)
+        if n <= DENSE_NEIGHBOURS:
+            close = np.hypot(z[:, None, 0] - z[None, :, 0], z[:, None, 1] - z[None, :, 1]) < self._near
+            np.fill_diagonal(close, False)
+            return [np.flatnonzero(row) for row in close]
+        near = cKDTree(z).query_ball_point(z, self._near, return_sorted=True)
+        return [_others(idx, i) for i, idx in enumerate(near)]
 
     # ---- launch ---------------------------------------------------------------------------
     def launch_states(

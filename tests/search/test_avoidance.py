@@ -382,3 +382,18 @@ def test_unije_five_agents(unije):
     rec = simulate(av, unije, x, y, th, steer(av, points), 3000)
     assert rec.modified > 100
     assert_clear(av, rec)
+
+
+def test_neighbours_by_tree_match_the_dense_distances(unije, monkeypatch):
+    """The k-d tree of a large swarm finds exactly the neighbours the n x n distances find."""
+    from ergosearch.search import avoidance as amod
+
+    av = Avoidance(unije, **UNIJE)
+    rng = np.random.default_rng(3)
+    z = rng.uniform(0, 20 * av._near, (300, 2))
+    tree = av._neighbours(z)
+    monkeypatch.setattr(amod, "DENSE_NEIGHBOURS", 10**6)
+    dense = av._neighbours(z)
+    assert sum(len(a) for a in dense) > 300  # the swarm is dense enough to have neighbours
+    for a, b in zip(tree, dense):
+        np.testing.assert_array_equal(a, b)
