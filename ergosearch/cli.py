@@ -9,6 +9,7 @@ from typing import Annotated, Optional
 import typer
 from rich.console import Console
 from rich.table import Table
+from rich.text import Text
 
 from ergosearch.io.foamio import CaseFileError
 from ergosearch.case.settings import SettingsError
@@ -42,7 +43,9 @@ SET_HELP = ("Override a set-up key, dotted into constant/search.yaml, e.g. --set
 
 
 def _fail(message: str) -> None:
-    err.print(f"[bold red]error:[/bold red] {message}", highlight=False, soft_wrap=True)
+    """One line on stderr, exit 2. The message is text, never markup: paths and keys with square
+    brackets are printed as they are."""
+    err.print(Text.assemble(("error:", "bold red"), " ", message), highlight=False, soft_wrap=True)
     raise typer.Exit(code=2)
 
 
@@ -110,7 +113,7 @@ def run(
         search = Search(c, s)
         console.print(f"case {case}: {c.mesh.n_cells:,} cells, {len(flux)} flow snapshot(s), D = {search.D:g} m^2/s"
                       f"{'' if search.D == c.D else f' (set for this run; the case has {c.D:g})'}, "
-                      f"method {s['control']['method']}; fluxes: {rep}; targets: {search.targets_note}")
+                      f"method {s['control']['method']}; fluxes: {rep}; targets: {search.targets_note}", markup=False)
     except (SettingsError, CaseFileError, ValueError) as exc:
         _fail(str(exc))
         return
@@ -131,6 +134,8 @@ def run(
     table = Table(title=f"search {case}", show_header=False)
     if summary.resumed_from is not None:
         table.add_row("resumed from", f"t = {summary.resumed_from:g} s")
+    for note in summary.notes:
+        console.print(Text(f"note: {note}"))
     table.add_row("time", f"{summary.time:g} s ({summary.steps} control steps)")
     table.add_row("eta (1 - integral of m)", f"{summary.eta:.4f}")
     table.add_row("kappa (targets detected)", f"{summary.kappa:.4f}")
@@ -206,7 +211,7 @@ def report(
         table.add_row("drawn time", f"t = {rep.time:g} s")
     console.print(table)
     for f in rep.files:
-        console.print(f"wrote {f}", highlight=False)
+        console.print(f"wrote {f}", highlight=False, markup=False)
 
 
 @app.command()
@@ -218,16 +223,18 @@ def export(
     """Real data out: the agents' tracks per flight as GeoJSON (lon/lat) and m as CF-netCDF on a lon/lat grid.
     A finished run writes both itself; this writes them for any run, also an unfinished one."""
     from ergosearch.case.exports import write_m_netcdf, write_trajectories_geojson
+    from ergosearch.case.lock import CaseLock
 
     try:
-        if out is not None:
-            out.mkdir(parents=True, exist_ok=True)
-        tracks = write_trajectories_geojson(case, None if out is None else out / "trajectories.geojson")
-        grid = write_m_netcdf(case, None if out is None else out / "m.nc", spacing=spacing)
+        with CaseLock(case, "export"):
+            if out is not None:
+                out.mkdir(parents=True, exist_ok=True)
+            tracks = write_trajectories_geojson(case, None if out is None else out / "trajectories.geojson")
+            grid = write_m_netcdf(case, None if out is None else out / "m.nc", spacing=spacing)
     except (SettingsError, CaseFileError, ValueError, OSError) as exc:
         _fail(str(exc))
         return
-    console.print(f"wrote {tracks}\nwrote {grid}")
+    console.print(f"wrote {tracks}\nwrote {grid}", markup=False)
 
 
 def _parse_list(text: str | None, kind, what: str) -> list:
@@ -310,17 +317,16 @@ def sweep(
                            times=_parse_list(times, float, "--times") if times else None, console=console,
                            report_only=report_only)
     except (SweepError, SettingsError, CaseFileError, ValueError, OSError) as exc:
-        err.print(f"[bold red]error:[/bold red] {exc}", highlight=False, soft_wrap=True)
-        raise typer.Exit(code=2)
+        _fail(str(exc))
     _print_sweep(result, console)
     console.print(f"ran {len(result.ran)}, skipped {len(result.skipped)} finished, failed {len(result.failed)}; "
                   f"{result.seconds:.1f} s. CSV {result.csv}" + (f", figure {result.png}" if result.png else ""),
-                  highlight=False)
+                  highlight=False, markup=False)
     ok = _print_checks(check_acceptance(result.rows), console)
     if result.failed:
         for name, error in result.failed.items():
-            err.print(f"[bold red]failed:[/bold red] {name}: {error}\n  see {result.root / name / ERROR_FILE}; "
-                      f"rerun it alone with --only {name}", highlight=False, soft_wrap=True)
+            err.print(Text.assemble(("failed:", "bold red"), f" {name}: {error}\n  see {result.root / name / ERROR_FILE}; "
+                                    f"rerun it alone with --only {name}"), highlight=False, soft_wrap=True)
         raise typer.Exit(code=1)
     if strict and not ok:
         raise typer.Exit(code=3)

@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import time
@@ -18,6 +19,7 @@ from ergosearch.case.settings import SettingsError
 from ergosearch.case.drift import loss_epoch, particles_in_water, target_bandwidth, target_epoch
 from ergosearch.case.folder import Case
 from ergosearch.case.foamfiles import DIM_M, DIM_U, boundary_m, boundary_u, write_system, write_transport
+from ergosearch.case.lock import CaseLock
 from ergosearch.case.layout import CaseLayout
 from ergosearch.case.rules import areas_in_metres, diffusion, domain_from_settings, resolve_base
 from ergosearch.case.templates import SHIPPED_FLOW_NOTE, shipped_flow, template_dir, template_settings
@@ -74,6 +76,12 @@ def build_case(template: str, dest: str | Path, overrides: list[str] = (), force
     raw = settings_mod.apply_overrides(template_settings(template), list(overrides))
     s = settings_mod.validate(raw, f"{template} template with --set")
     dest.parent.mkdir(parents=True, exist_ok=True)
+    # replacing a case: hold its lock for the whole build, so that no run writes into it meanwhile
+    with CaseLock(dest, "init --force") if dest.is_dir() else contextlib.nullcontext():
+        return _build_into(s, tdir, dest, progress)
+
+
+def _build_into(s: dict, tdir: Path, dest: Path, progress: Callable[[str], None] | None) -> BuildReport:
     tmp = dest.parent / f".{dest.name}.tmp-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
     try:

@@ -61,6 +61,18 @@ class Case:
         return m
 
     @cached_property
+    def inputs_digest(self) -> str:
+        """A hash of the files a run's numbers come from besides its set-up: the polyMesh, the FEM
+        mesh, 0/m, constant/transportProperties and the flow sources (a resumed run checks it)."""
+        lay = self.layout
+        files = [lay.polymesh / n for n in ("points", "faces", "owner", "neighbour", "boundary")]
+        files += [lay.fem, lay.m0, lay.transport_properties] + [p for _, p in self.flow_sources()]
+        try:
+            return _digest(files)
+        except OSError as exc:
+            raise CaseFileError(f"{exc.filename}: cannot be read ({exc.strerror})") from None
+
+    @cached_property
     def D(self) -> float:
         """Diffusion DT from constant/transportProperties, m^2/s."""
         path = self.layout.transport_properties

@@ -98,6 +98,11 @@ class CaseLayout:
     def u0(self) -> Path:
         return self.root / "0" / "U"
 
+    @property
+    def lock(self) -> Path:
+        """The file whose lock marks the case's one writer (`case.lock.CaseLock`)."""
+        return self.root / ".ergosearch.lock"
+
     # -- what a run writes -----------------------------------------------------------------------
     def time_dir(self, t: float) -> Path:
         return self.root / time_name(t)

@@ -26,7 +26,7 @@ from ergosearch.io.foamio import CaseFileError, read_field, write_field
 from ergosearch.mesh.fvmesh import FvMesh
 
 __all__ = ["METRICS", "AGENTS", "TIMING", "CsvLog", "TimeState", "write_time", "write_start", "written_times",
-           "latest_time", "read_csv", "last_time", "read_time", "read_start", "clear_after", "write_targets"]
+           "latest_time", "covered_until", "read_csv", "last_time", "read_time", "read_start", "clear_after", "write_targets"]
 
 METRICS = ["time", "eta", "kappa", "detected", "outflow", "remaining", "targets_out", "flying"]
 AGENTS = ["time", "agent", "x", "y", "theta", "omega", "flight"]
@@ -56,12 +56,63 @@ class CsvLog:
 
     @staticmethod
     def truncate_after(path: Path, t: float) -> None:
-        """Drop the rows whose time is after `t` (s); keep the header."""
+        """Drop the rows whose time is after `t` (s), and any row that is not whole (a last row
+        without its newline, a row with too few fields: what a kill or a full disk leaves); keep
+        the header. Written to a temporary file and renamed over the old one, so that a kill
+        during the cut leaves the old file or the new one, never a part."""
         if not path.exists():
             return
-        lines = path.read_text().splitlines(keepends=True)
-        keep = lines[:1] + [ln for ln in lines[1:] if float(ln.split(",", 1)[0]) <= t + 1e-9]
-        path.write_text("".join(keep))
+        keep = [*_header(path)]
+        keep += [ln for tm, ln in _rows(path) if tm <= t + 1e-9]
+        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+        try:
+            with tmp.open("w", newline="") as f:
+                f.write("".join(ln + "\n" for ln in keep))
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
+
+
+def _header(path: Path) -> list[str]:
+    with path.open(errors="replace") as f:
+        first = f.readline()
+    return [first.rstrip("\n")] if first.endswith("\n") else []
+
+
+def _rows(path: Path) -> list[tuple[float, str]]:
+    """(time, line) of the whole rows of a postProcessing CSV file: ended by a newline, with the
+    header's number of fields and a number in the first."""
+    lines = path.read_text(errors="replace").split("\n")
+    if len(lines) < 2:
+        return []
+    fields = lines[0].count(",")
+    out = []
+    for ln in lines[1:-1]:  # the last piece is "" after a final newline, else a partial row
+        if ln.count(",") != fields:
+            continue
+        try:
+            tm = float(ln.split(",", 1)[0])
+        except ValueError:
+            continue
+        if math.isfinite(tm):
+            out.append((tm, ln))
+    return out
+
+
+def covered_until(path: Path, t0: float, dt: float) -> float | None:
+    """The last time T (s) such that the table has a whole row at every t0 + k dt up to T, in order
+    from t0 (a resumed run needs every row before its resume time), or None if not even t0's."""
+    if not path.is_file():
+        return None
+    times = np.array([tm for tm, _ in _rows(path)])
+    if len(times) == 0:
+        return None
+    expected = t0 + dt * np.arange(len(times))
+    bad = np.flatnonzero(np.abs(times - expected) > 1e-6 * max(dt, 1e-300) + 1e-9)
+    n = int(bad[0]) if len(bad) else len(times)
+    return None if n == 0 else float(expected[n - 1])
 
 
 def _fmt(v: Any) -> str:

@@ -60,12 +60,22 @@ def read_dict(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise CaseFileError(f"{path}: file is missing")
+    _refuse_directives(path, _read_bytes(path))
     try:
         data = FoamFile(path).as_dict()
     except Exception as exc:  # foamlib raises several parse errors
         raise CaseFileError(f"{path}: not a readable OpenFOAM dictionary ({_first_line(exc)})") from None
     data.pop("FoamFile", None)
     return data
+
+
+def _read_bytes(path: Path) -> bytes:
+    try:
+        return path.read_bytes()
+    except IsADirectoryError:
+        raise CaseFileError(f"{path}: is a folder, not a file") from None
+    except OSError as exc:
+        raise CaseFileError(f"{path}: cannot be read ({exc.strerror})") from None
 
 
 def _first_line(exc: BaseException) -> str:
@@ -113,6 +123,9 @@ def read_field(path: str | Path, n_cells: int, components: int = 1,
     path = Path(path)
     if not path.is_file():
         raise CaseFileError(f"{path}: file is missing")
+    raw = _read_bytes(path)
+    _refuse_directives(path, raw)
+    _check_ascii_entries(path, raw)
     try:
         f = FoamFieldFile(path)
         raw = f.internal_field
@@ -154,6 +167,9 @@ def read_list(path: str | Path) -> Any:
     if not path.is_file():
         raise CaseFileError(f"{path}: file is missing")
     _check_list_length(path)
+    raw = _read_bytes(path)
+    _refuse_directives(path, raw)
+    _check_ascii_entries(path, raw)
     try:
         data = FoamFile(path)[None]
     except Exception as exc:
@@ -229,6 +245,84 @@ def _check_list_length(path: Path) -> None:
         count = len(content.split())
     if count != declared:
         raise CaseFileError(f"{path}: the list declares {declared} entries but holds {count}")
+
+
+_FIELD_LIST = re.compile(rb"internalField\s+nonuniform\s+List<(\w+)>\s*(\d+)\s*\(")
+_WIDTH = {b"scalar": 1, b"vector": 3, b"label": 1}
+_LIST_CLASS = re.compile(rb"class\s+(\w+)")
+_DIRECTIVE = re.compile(rb"(?m)^\s*(#\w+)|(\$[A-Za-z_{][\w.:/{}]*)")
+
+
+def _refuse_directives(path: Path, raw: bytes) -> None:
+    """FOAM directives (#include, #codeStream, #calc, $var) are not supported: refused, never
+    skipped (OpenFOAM would follow them, so the case would mean something else to each tool)."""
+    head_end = raw.find(b"}")
+    if head_end > 0 and re.search(rb"format\s+binary", raw[:head_end]):
+        first = raw.find(b"(", head_end)  # binary data may hold any byte: only the text before it is read
+        raw = raw[: first if first > 0 else head_end + 1]
+    text = re.sub(rb"//[^\n]*", b"", raw)
+    m = _DIRECTIVE.search(text)
+    if m:
+        word = m.group(1) or m.group(2)
+        line = raw[:raw.find(word) + 1].count(b"\n") + 1
+        raise CaseFileError(f"{path}: line {line}: '{word.decode(errors='replace')}' (a FOAM directive or "
+                            "macro) is not supported by ergosearch; write the values into the file itself")
+
+
+def _check_ascii_entries(path: Path, raw: bytes, kind: bytes | None = None) -> None:
+    """Check an ASCII list's entries with numpy before any parser sees them: numbers only, and
+    `(x y z)` groups of the right width for vectors, as many as declared. A bad token makes
+    foamlib's parser backtrack for minutes; here it is one message naming the entry."""
+    head_end = raw.find(b"}")
+    head = raw[:head_end]
+    if head_end < 0 or re.search(rb"format\s+binary", head):
+        return
+    body = re.sub(rb"//[^\n]*", b"", raw[head_end + 1:])
+    m = _FIELD_LIST.search(body)
+    if m is not None:
+        kind, n, start, what = m.group(1), int(m.group(2)), m.end(), "internalField entry"
+    else:
+        m = _LIST_START.match(body)
+        cls = _LIST_CLASS.search(head)
+        if m is None or cls is None:
+            return
+        kind = {b"labelList": b"label", b"scalarField": b"scalar", b"vectorField": b"vector"}.get(cls.group(1))
+        if kind is None:
+            return
+        n, start, what = int(m.group(1)), m.end(), "entry"
+    width = _WIDTH.get(kind)
+    if width is None:
+        return
+    toks = np.array(body[start:].replace(b"(", b" ( ").replace(b")", b" ) ").split(), dtype="S")
+    closes = np.flatnonzero(toks == b")")
+    if width == 1:
+        end = int(closes[0]) if len(closes) else len(toks)
+        if end < n:
+            raise CaseFileError(f"{path}: the list declares {n} entries but ends before them")
+        if end > n or (toks[:n] == b"(").any():
+            raise CaseFileError(f"{path}: the list declares {n} entries but holds more, or an {what} is not a number")
+        flat = toks[:n]
+    else:
+        opens = np.flatnonzero(toks == b"(")
+        g = min(n, len(opens), len(closes))
+        o, c = opens[:g], closes[:g]
+        bad = (c - o - 1 != width) | (o != (np.arange(g) * (width + 2)))
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            raise CaseFileError(f"{path}: {what} {k} is not a ({' '.join('xyz'[:width])}) group of {width} numbers")
+        if g < n or len(closes) <= n or closes[n] != n * (width + 2):
+            raise CaseFileError(f"{path}: the list declares {n} entries but "
+                                f"{'ends before them' if g < n else 'holds more'}")
+        flat = toks[: n * (width + 2)].reshape(n, width + 2)[:, 1:-1].ravel()
+    try:
+        flat.astype(np.int64 if kind == b"label" else np.float64)
+    except (ValueError, OverflowError):
+        for j, tok in enumerate(flat):
+            try:
+                int(tok) if kind == b"label" else float(tok)
+            except (ValueError, OverflowError):
+                raise CaseFileError(f"{path}: {what} {j // width} holds {tok.decode(errors='replace')!r}, not "
+                                    f"{'a label (whole number)' if kind == b'label' else 'a number'}") from None
 
 
 def read_faces(path: str | Path) -> tuple[np.ndarray, np.ndarray]:

@@ -87,14 +87,16 @@ class FvMesh:
                 p, q = self.points[idx[:, k]] - avg, self.points[idx[:, (k + 1) % n]] - avg
                 tri_n.append(0.5 * np.cross(p, q))
             total = np.sum(tri_n, axis=0)
-            unit = total / np.linalg.norm(total, axis=1)[:, None]
+            with np.errstate(invalid="ignore", divide="ignore"):  # a face without area: named by check()
+                unit = total / np.linalg.norm(total, axis=1)[:, None]
             centre = np.zeros((len(ids), 3))
             weight = np.zeros(len(ids))
             for k in range(n):
                 w = np.einsum("ij,ij->i", tri_n[k], unit)
                 centre += w[:, None] * (self.points[idx[:, k]] + self.points[idx[:, (k + 1) % n]] + avg) / 3.0
                 weight += w
-            cf[ids] = centre / weight[:, None]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                cf[ids] = centre / weight[:, None]
             sf[ids] = total
         return cf, sf
 
@@ -179,6 +181,19 @@ class FvMesh:
         nf, ni = self.n_faces, self.n_internal
         if len(self.owner) != nf:
             raise CaseFileError(f"{where}/owner: {len(self.owner)} entries for {nf} faces")
+        bad = np.flatnonzero(~np.isfinite(self.points).all(axis=1))
+        if len(bad):
+            raise CaseFileError(f"{where}/points: point {int(bad[0])} is not finite ({self.points[bad[0]].tolist()})")
+        for name, labels in (("owner", self.owner), ("neighbour", self.neighbour)):
+            neg = np.flatnonzero(labels < 0)
+            if len(neg):
+                raise CaseFileError(f"{where}/{name}: entry {int(neg[0])} is {int(labels[neg[0]])}, a cell label must "
+                                    "be >= 0")
+        n_own = int(self.owner.max(initial=-1)) + 1  # every cell owns a face (OpenFOAM's nCells)
+        far = np.flatnonzero(self.neighbour >= n_own)
+        if len(far):
+            raise CaseFileError(f"{where}/neighbour: entry {int(far[0])} is cell {int(self.neighbour[far[0]])}, but "
+                                f"owner names only {n_own} cells (0 .. {n_own - 1})")
         if ni and np.any(self.owner[:ni] >= self.neighbour):
             raise CaseFileError(f"{where}/neighbour: owner < neighbour is violated on internal faces")
         if ni > 1:
@@ -194,6 +209,16 @@ class FvMesh:
             raise CaseFileError(f"{where}/boundary: patches cover {start - ni} faces, there are {nf - ni} boundary faces")
         if self.face_points.max(initial=-1) >= len(self.points) or self.face_points.min(initial=0) < 0:
             raise CaseFileError(f"{where}/faces: a face refers to a point that does not exist")
+        area = np.linalg.norm(self.face_areas, axis=1)
+        tiny = 1e-12 * float(area.max(initial=0.0))
+        flat = np.flatnonzero(~(area > tiny))
+        if len(flat):
+            raise CaseFileError(f"{where}/faces: face {int(flat[0])} has no area (its points are on one line or "
+                                "coincide); the solvers need every face to have an area > 0")
+        vol = self.cell_volumes
+        empty = np.flatnonzero(~(vol > 1e-12 * float(vol.max(initial=0.0))))
+        if len(empty):
+            raise CaseFileError(f"{where}: cell {int(empty[0])} has no volume (its faces do not close it)")
 
 
 # -- structured staircase mesh ------------------------------------------------------------------

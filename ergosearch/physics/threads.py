@@ -33,9 +33,10 @@ __all__ = ["ThreadChoice", "threads"]
 
 def threads() -> int:
     """Threads the kernels may use: the cores this process may run on (its affinity), at most
-    ERGOSEARCH_THREADS if set and at most numba's pool (NUMBA_NUM_THREADS, which the sweep's Dask
-    workers set to 1 per worker thread)."""
-    n = min(cores(), numba.config.NUMBA_NUM_THREADS)
+    ERGOSEARCH_THREADS if set and at most numba's threads for the calling thread
+    (`numba.get_num_threads()`: NUMBA_NUM_THREADS, or what the caller set; the sweep's Dask workers
+    set 1 per worker thread)."""
+    n = min(cores(), numba.get_num_threads())
     env = os.environ.get("ERGOSEARCH_THREADS", "").strip()
     if env:
         try:

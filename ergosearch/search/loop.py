@@ -17,6 +17,7 @@ complete time directory with the same result as an uninterrupted run.
 from __future__ import annotations
 
 import time as _time
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -26,8 +27,12 @@ import numpy as np
 from ergosearch.case import settings as settings_mod
 from ergosearch.case.exports import write_m_netcdf, write_trajectories_geojson
 from ergosearch.case.folder import Case
-from ergosearch.case.output import (AGENTS, METRICS, TIMING, CsvLog, TimeState, clear_after, latest_time, read_time,
-                                    write_start, write_targets, write_time)
+from ergosearch.case.lock import CaseLock
+from ergosearch.case.layout import time_name
+from ergosearch.case.output import (AGENTS, METRICS, TIMING, CsvLog, TimeState, clear_after, covered_until, read_time,
+                                    write_start, write_targets, write_time, written_times)
+from ergosearch.case.settings import SettingsError
+from ergosearch.io.foamio import CaseFileError
 from ergosearch.case.rules import domain_from_settings, run_diffusion
 from ergosearch.physics.budget import MassBudget
 from ergosearch.physics.sampler import FlowSampler
@@ -35,8 +40,8 @@ from ergosearch.physics.sensing import point_exposure
 from ergosearch.search.agents import Swarm, advance, heading_rate, wrap
 from ergosearch.search.avoidance import Avoidance
 from ergosearch.search.mission import Mission
-from ergosearch.search.setup import (effective_settings, initial_targets, make_field, make_potential, sensor_of,
-                                     target_origin)
+from ergosearch.search.setup import (effective_settings, initial_targets, make_field, make_potential, pin_changes,
+                                     pinned_setup, sensor_of, target_origin)
 from ergosearch.search.targets import Targets
 
 __all__ = ["Search", "RunSummary", "effective_settings"]
@@ -58,6 +63,7 @@ class RunSummary:
     metrics: Path
     flights: int = 0
     landed_late: int = 0
+    notes: tuple[str, ...] = ()  # how the resume went where it did not simply take the latest time
 
 
 class Search:
@@ -125,7 +131,7 @@ class Search:
                 "budget": {"initial": self.budget.initial, "detected": self.budget.detected,
                            "outflow": self.budget.outflow, "remaining": self.budget.remaining},
                 "rng": self.rng.bit_generator.state, "prng": self.prng.bit_generator.state,
-                "method": self.s["control"]["method"]}
+                "method": self.s["control"]["method"], "setup": self.pinned, "n_targets": len(tg)}
         arrays = {"xy": tg.xy, "status": tg.status, "t_detect": tg.t_detect, "agent": tg.agent,
                   **self.m_field.state()}
         return TimeState(time=self.t, step=self.k, m=self.m, meta=meta, arrays=arrays)
@@ -142,6 +148,10 @@ class Search:
         if "prng" in st.meta:
             self.prng.bit_generator.state = st.meta["prng"]
         z = st.arrays
+        sizes = {k: len(z[k]) for k in ("xy", "status", "t_detect", "agent")}
+        n = st.meta.get("n_targets", sizes["xy"])
+        if set(sizes.values()) != {n}:
+            raise ValueError(f"the targets' arrays hold {sizes} entries, the run has {n} targets")
         try:
             self.m_field.restore(st.m, z)
         except ValueError as exc:
@@ -152,6 +162,49 @@ class Search:
         self.mission.restore(st.meta["mission"])
         c = st.meta["circles"]
         self.avoid.restore(np.array(c["centres"], dtype=float).reshape(-1, 2), np.array(c["sides"], dtype=float))
+
+    @property
+    def pinned(self) -> dict:
+        """The set-up this run's numbers depend on (`setup.pinned_setup`), kept in every state."""
+        if not hasattr(self, "_pinned"):
+            self._pinned = pinned_setup(self.s, self.D, self.case.inputs_digest)
+        return self._pinned
+
+    def _resume_point(self) -> tuple[float | None, list[str]]:
+        """Restore the latest written state that reads back whole, with every metrics row before it,
+        and return its time (None: nothing to resume) and notes on the times passed over. A state
+        of another set-up is refused (SettingsError); so is a case whose metrics cover no state."""
+        path, notes = self.layout.root, []
+        times = [t for t, _ in written_times(path) if t > 0]
+        if not times:
+            return None, notes
+        k0 = int(round(self.case.targets_time / self.dt))
+        cover = covered_until(self.layout.metrics, k0 * self.dt, self.dt)
+        for t in reversed(times):
+            where = f"{path / time_name(t)}"
+            if cover is None or t > cover + 1e-9:
+                notes.append(f"{where}: passed over, {self.layout.metrics} has the run's rows only up to "
+                             f"{'no time' if cover is None else f't = {cover:g} s'}")
+                continue
+            try:
+                st = read_time(path, self.mesh, t)
+                started = st.meta.get("setup")
+            except (CaseFileError, ValueError, KeyError, TypeError, OSError, EOFError, zipfile.BadZipFile) as exc:
+                notes.append(f"{where}: passed over, its state cannot be read ({exc})")
+                continue
+            if isinstance(started, dict):
+                diff = pin_changes(started, self.pinned)
+                if diff:
+                    raise SettingsError(f"{path}: this run started with another set-up than the one it is resumed "
+                                        f"with ({'; '.join(diff[:3])}{'; ...' if len(diff) > 3 else ''}). A resumed "
+                                        "run keeps its set-up: use --restart to start again with the new one")
+            try:
+                self._restore(st)
+            except (ValueError, KeyError, TypeError, IndexError) as exc:
+                notes.append(f"{where}: passed over, its state does not fit this case ({exc})")
+                continue
+            return t, notes
+        raise CaseFileError(f"{path}: no written time can be resumed from ({'; '.join(notes[-3:])}); use --restart")
 
     # -- one control step -----------------------------------------------------------------------
     def step(self) -> list[float]:
@@ -210,13 +263,20 @@ class Search:
     def run(self, restart: bool = False, on_step: Callable[[int, int, list], None] | None = None,
             stop_after: int | None = None) -> RunSummary:
         """Run (or resume) to the end; `on_step(k, n, metrics_row)` is called after every step.
-        `stop_after` ends the run after that many steps (tests of resuming)."""
+        `stop_after` ends the run after that many steps (tests of resuming). Holds the case's lock
+        (`case.lock.CaseLock`): a second writer of the case is refused (CaseBusy)."""
+        with CaseLock(self.layout.root, "run"):
+            return self._run(restart, on_step, stop_after)
+
+    def _run(self, restart: bool, on_step: Callable[[int, int, list], None] | None,
+             stop_after: int | None) -> RunSummary:
         lay = self.layout
         path = lay.root
         t_start = _time.perf_counter()
-        resumed = None if restart else latest_time(path)
+        resumed, notes = (None, []) if restart else self._resume_point()
+        if resumed is not None and self.k >= self.n_steps:  # finished: nothing to compute, nothing written
+            return self._summary(resumed, t_start, 0.0, notes)
         if resumed is not None:
-            self._restore(read_time(path, self.mesh, resumed))
             clear_after(path, resumed)
             for log in lay.run_logs:
                 CsvLog.truncate_after(log, resumed)
@@ -258,10 +318,14 @@ class Search:
         if self.k >= self.n_steps and self.s["domain"]["kind"] == "geojson":
             write_trajectories_geojson(path)  # real data out: GIS and SAR tools open these
             write_m_netcdf(path)
+        return self._summary(resumed, t_start, worst, notes)
+
+    def _summary(self, resumed: float | None, t_start: float, worst: float, notes: list[str]) -> RunSummary:
         row = self.metrics_row()
         return RunSummary(time=self.t, steps=self.k, eta=row[1], kappa=row[2], detected=row[3], outflow=row[4],
                           resumed_from=resumed, seconds=_time.perf_counter() - t_start, max_step_seconds=worst,
-                          metrics=lay.metrics, flights=len(self.mission.flights), landed_late=self.mission.late)
+                          metrics=self.layout.metrics, flights=len(self.mission.flights),
+                          landed_late=self.mission.late, notes=tuple(notes))
 
     def _agent_rows(self) -> list[list]:
         sw, fl = self.swarm, self.mission.flight

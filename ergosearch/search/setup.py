@@ -6,6 +6,8 @@ The search loop and the report both ask these (the report never re-derives a cho
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import yaml
 
@@ -24,7 +26,45 @@ from ergosearch.physics.sampler import FlowSampler
 from ergosearch.physics.transport import Transport
 from ergosearch.search.targets import Targets
 
-__all__ = ["effective_settings", "sensor_of", "make_potential", "make_field", "target_origin", "initial_targets"]
+__all__ = ["effective_settings", "pinned_setup", "pin_changes", "sensor_of", "make_potential", "make_field", "target_origin", "initial_targets"]
+
+
+# set-up keys a resumed run may change: they change what is written or how far it runs, not the numbers
+UNPINNED = ("name", "control.duration", "control.write_interval")
+
+
+def pinned_setup(s: dict, D: float, inputs: str) -> dict:
+    """Everything that changes a run's numbers, flat ("control.dt": 0.2, ...), with the diffusion
+    it runs with (m^2/s) and `inputs` (`Case.inputs_digest`); JSON values, kept in the run's state."""
+    flat: dict = {}
+
+    def walk(d: dict, prefix: str) -> None:
+        for k, v in d.items():
+            key = f"{prefix}{k}"
+            if isinstance(v, dict):
+                walk(v, key + ".")
+            elif key not in UNPINNED:
+                flat[key] = v
+
+    walk(s, "")
+    flat["diffusion D (m^2/s)"] = float(D)
+    flat["input files (mesh, 0/m, flow, transportProperties)"] = inputs
+    return json.loads(json.dumps(flat, default=str))
+
+
+def pin_changes(started: dict, now: dict) -> list[str]:
+    """What differs between the set-up a run started with and the one it is resumed with."""
+    out = []
+    for k in sorted(set(started) | set(now)):
+        a, b = started.get(k, "(not set)"), now.get(k, "(not set)")
+        if a != b:
+            out.append(f"{k}: started with {_short(a)}, now {_short(b)}")
+    return out
+
+
+def _short(v) -> str:
+    text = json.dumps(v) if not isinstance(v, str) else v
+    return text if len(text) <= 60 else text[:28] + "..." + text[-28:]
 
 
 def effective_settings(case: Case, method: str | None, overrides: list[str]) -> dict:

@@ -29,6 +29,7 @@ from typing import Any, Iterator, Sequence
 
 import numpy as np
 from rich.console import Console
+from rich.text import Text
 
 from ergosearch.case.folder import Case
 from ergosearch.case.layout import CaseLayout
@@ -200,7 +201,7 @@ def run_sweep(lambdas: Sequence[float] = LAMBDAS, methods: Sequence[str] = METHO
 
 def _run_on(client: Any, todo: list[tuple[Point, bool]], root: Path, result: SweepResult, console: Console) -> None:
     from distributed import as_completed
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, \
+    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn, \
         TimeRemainingColumn
 
     token = uuid.uuid4().hex[:8]
@@ -213,7 +214,17 @@ def _run_on(client: Any, todo: list[tuple[Point, bool]], root: Path, result: Swe
     columns = (TextColumn("[progress.description]{task.description}"), BarColumn(), MofNCompleteColumn(),
                TimeElapsedColumn(), TimeRemainingColumn())
     pending = dict(futures)
-    ac = as_completed(list(futures))
+    try:
+        _follow(futures, pending, as_completed(list(futures)), root, result, console, columns)
+    except BaseException:  # Ctrl-C, a kill of the sweep: its tasks are cancelled, not left running
+        client.cancel(list(pending), force=True)
+        raise
+
+
+def _follow(futures: dict, pending: dict, ac: Any, root: Path, result: SweepResult, console: Console,
+            columns: tuple) -> None:
+    from rich.progress import Progress
+
     with Progress(*columns, console=console, transient=False, refresh_per_second=2) as progress:
         cases = progress.add_task("cases", total=len(futures))
         steps = progress.add_task("control steps", total=sum(p.steps for p in futures.values()))
@@ -228,12 +239,14 @@ def _run_on(client: Any, todo: list[tuple[Point, bool]], root: Path, result: Swe
                     res = {"status": "failed", "name": p.name, "error": f"{type(exc).__name__}: {exc}"}
                 if res.get("status") == "done":
                     result.ran.append(p.name)
-                    progress.console.print(f"[green]done[/green]   {p.name:<22} kappa {res['kappa']:.4f}  eta "
-                                           f"{res['eta']:.4f}  {res['wall_seconds']:.1f} s", highlight=False)
+                    progress.console.print(Text.assemble(
+                        ("done", "green"), f"   {p.name:<22} kappa {res['kappa']:.4f}  eta {res['eta']:.4f}  "
+                                           f"{res['wall_seconds']:.1f} s"), highlight=False)
                 else:
                     result.failed[p.name] = res.get("error", "?")
-                    progress.console.print(f"[bold red]failed[/bold red] {p.name:<22} {res.get('error')} "
-                                           f"(see {root / p.name / ERROR_FILE})", highlight=False)
+                    progress.console.print(Text.assemble(
+                        ("failed", "bold red"), f" {p.name:<22} {res.get('error')} (see {root / p.name / ERROR_FILE})"),
+                        highlight=False)
                 progress.advance(cases)
             now = time.perf_counter()
             if now - last_poll > 2.0 or batch:

@@ -1,3 +1,5 @@
+import re
+
 import numpy as np
 import pytest
 
@@ -63,7 +65,7 @@ def test_bad_fields_are_named(tmp_path):
     with pytest.raises(CaseFileError, match="must be >= 0, cell 4"):
         read_field(path, 10, nonnegative=True)
     path.write_text("FoamFile { format ascii; class volScalarField; object m; }\ninternalField nonuniform List<scalar> 3(1 2;\n")
-    with pytest.raises(CaseFileError, match="not a readable OpenFOAM field"):
+    with pytest.raises(CaseFileError, match="m: the list declares 3 entries but ends before them"):
         read_field(path, 3)
     with pytest.raises(CaseFileError, match="file is missing"):
         read_field(tmp_path / "nothing", 3)
@@ -88,3 +90,65 @@ def test_lists_round_trip(tmp_path):
     np.testing.assert_array_equal(read_list(tmp_path / "points"), pts)
     write_list(tmp_path / "points_a", pts, "vectorField", "points", binary=False)
     np.testing.assert_allclose(read_list(tmp_path / "points_a"), pts, rtol=1e-15)
+
+
+def _ascii_field(path, cls, kind, body, n):
+    path.write_text(f"FoamFile {{ version 2.0; format ascii; class {cls}; object {path.name}; }}\n"
+                    f"dimensions [0 0 0 0 0 0 0];\ninternalField nonuniform List<{kind}> {n}({body});\n"
+                    "boundaryField { walls { type zeroGradient; } }\n")
+
+
+@pytest.mark.parametrize("cls, kind, body, n, named", [
+    ("volScalarField", "scalar", " ".join(["1.5"] * 1200 + ["abc"] + ["2"] * 800), 2001, "entry 1200 holds 'abc'"),
+    ("volVectorField", "vector", " ".join(["(1 2)"] * 2000), 2000, r"entry 0 is not a \(x y z\) group of 3"),
+    ("volVectorField", "vector", " ".join(["(1 2 3)"] * 500 + ["(1 2 x)"] + ["(0 0 0)"] * 500), 1001,
+     "entry 500 holds 'x'"),
+])
+def test_bad_ascii_entries_are_refused_at_once(tmp_path, cls, kind, body, n, named):
+    """Tokens that make foamlib's parser backtrack for minutes are refused in well under a second."""
+    import time
+
+    path = tmp_path / "f"
+    _ascii_field(path, cls, kind, body, n)
+    t0 = time.perf_counter()
+    with pytest.raises(CaseFileError, match=named):
+        read_field(path, n, components=1 if kind == "scalar" else 3)
+    assert time.perf_counter() - t0 < 5.0
+
+
+def test_text_in_a_label_list_is_refused_at_once(tmp_path):
+    import time
+
+    path = tmp_path / "owner"
+    labels = " ".join(["3"] * 3000 + ["three"] + ["1"] * 100)
+    path.write_text("FoamFile { version 2.0; format ascii; class labelList; object owner; }\n"
+                    f"3101\n(\n{labels}\n)\n")
+    t0 = time.perf_counter()
+    with pytest.raises(CaseFileError, match="owner: entry 3000 holds 'three', not a label"):
+        read_list(path)
+    assert time.perf_counter() - t0 < 5.0
+
+
+@pytest.mark.parametrize("line, word", [('#include "/etc/passwd"', "#include"), ("#codeStream { }", "#codeStream"),
+                                        ("#calc \"1+2\";", "#calc"), ("x $internalField;", "$internalField")])
+def test_foam_directives_are_refused_not_skipped(tmp_path, line, word):
+    path = tmp_path / "m"
+    write_field(path, np.ones(4), BND, DIM, binary=False)
+    text = path.read_text()
+    path.write_text(line + "\n" + text)
+    with pytest.raises(CaseFileError, match=rf"m: line 1: '{re.escape(word)}' .*not supported"):
+        read_field(path, 4)
+    d = tmp_path / "transportProperties"
+    d.write_text(f"FoamFile {{ format ascii; class dictionary; object t; }}\n{line}\nDT 1;\n")
+    with pytest.raises(CaseFileError, match=rf"transportProperties: line 2: '{re.escape(word)}'"):
+        read_dict(d)
+
+
+def test_binary_fields_are_not_mistaken_for_directives(tmp_path):
+    """Binary data may hold '#' or '$' after a newline: only the text is checked."""
+    path = tmp_path / "m"
+    values = np.frombuffer(b"\n#include$x" * 8, dtype=np.float64).copy()  # 88 bytes: 11 doubles
+    values = np.abs(np.nan_to_num(values, nan=1.0, posinf=1.0, neginf=1.0))
+    write_field(path, values, BND, DIM)
+    got, _ = read_field(path, len(values))
+    np.testing.assert_array_equal(got, values)

@@ -90,3 +90,27 @@ def test_staircase_keeps_largest_connected_water():
     m = structured_mesh(dom, 0.05)
     assert m.cell_centres[:, 1].max() < 1.0
     assert m.n_cells > 0
+
+
+@pytest.mark.parametrize("damage, named", [
+    ("nan_point", r"points: point 7 is not finite"),
+    ("neighbour_range", r"neighbour: entry 3 is cell \d+, but owner names only \d+ cells"),
+    ("negative_owner", r"owner: entry 0 is -1, a cell label must be >= 0"),
+    ("zero_area", r"faces: face \d+ has no area"),
+])
+def test_mesh_invariants_the_solvers_need_are_checked(mesh, tmp_path, damage, named):
+    """What made the solvers fail later ("Factor is exactly singular", numba errors) is named at reading."""
+    pts, own, nei = mesh.points.copy(), mesh.owner.copy(), mesh.neighbour.copy()
+    offsets, fp = mesh.face_offsets.copy(), mesh.face_points.copy()
+    if damage == "nan_point":
+        pts[7, 0] = np.nan
+    elif damage == "neighbour_range":
+        nei[3] = own.max() + 5
+    elif damage == "negative_owner":
+        own[0] = -1
+    else:
+        f = mesh.n_internal + 2  # a boundary face: all its points onto its first
+        fp[offsets[f]:offsets[f + 1]] = fp[offsets[f]]
+    broken = FvMesh(pts, offsets, fp, own, nei, mesh.patches)
+    with pytest.raises(CaseFileError, match=named):
+        broken.check("polyMesh")

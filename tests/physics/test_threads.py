@@ -22,6 +22,12 @@ def drive(choice: ThreadChoice, cost, calls: int) -> list[bool]:
 def test_threads_follow_affinity_numba_and_the_environment(monkeypatch):
     monkeypatch.delenv("ERGOSEARCH_THREADS", raising=False)
     assert threads() == min(cores(), numba.config.NUMBA_NUM_THREADS)
+    before = numba.get_num_threads()
+    numba.set_num_threads(1)  # a caller's own limit (a Dask worker thread) is kept
+    try:
+        assert threads() == 1
+    finally:
+        numba.set_num_threads(before)
     monkeypatch.setenv("ERGOSEARCH_THREADS", "1")
     assert threads() == 1
     monkeypatch.setenv("ERGOSEARCH_THREADS", "64")
