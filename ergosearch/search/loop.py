@@ -182,10 +182,6 @@ class Search:
         cover = covered_until(self.layout.metrics, k0 * self.dt, self.dt)
         for t in reversed(times):
             where = f"{path / time_name(t)}"
-            if cover is None or t > cover + 1e-9:
-                notes.append(f"{where}: passed over, {self.layout.metrics} has the run's rows only up to "
-                             f"{'no time' if cover is None else f't = {cover:g} s'}")
-                continue
             try:
                 st = read_time(path, self.mesh, t)
                 started = st.meta.get("setup")
@@ -198,6 +194,10 @@ class Search:
                     raise SettingsError(f"{path}: this run started with another set-up than the one it is resumed "
                                         f"with ({'; '.join(diff[:3])}{'; ...' if len(diff) > 3 else ''}). A resumed "
                                         "run keeps its set-up: use --restart to start again with the new one")
+            if cover is None or t > cover + 1e-9:
+                notes.append(f"{where}: passed over, {self.layout.metrics} has the run's rows only up to "
+                             f"{'no time' if cover is None else f't = {cover:g} s'}")
+                continue
             try:
                 self._restore(st)
             except (ValueError, KeyError, TypeError, IndexError) as exc:

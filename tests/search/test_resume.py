@@ -56,28 +56,32 @@ def resume(case: Path, overrides: list[str] = (), method: str | None = None):
 
 
 def test_a_second_run_of_a_running_case_is_refused(case):
-    cmd = [sys.executable, "-m", "ergosearch.cli", "run", str(case), "--restart"]
+    # a long first run (the duration may change on a restart), stopped at the end of the test
+    cmd = [sys.executable, "-m", "ergosearch.cli", "run", str(case), "--restart", "--set", "control.duration=2000"]
     first = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.time() + 60
-        while time.time() < deadline and not (case / "postProcessing/metrics.csv").is_file():
+        lock = case / ".ergosearch.lock"
+        while time.time() < deadline and f"pid={first.pid}" not in (lock.read_text() if lock.is_file() else ""):
             time.sleep(0.05)
         second = subprocess.run([sys.executable, "-m", "ergosearch.cli", "run", str(case)], capture_output=True,
                                 text=True, timeout=60)
         assert second.returncode == 2 and "Traceback" not in second.stderr
         assert f"in use by pid={first.pid}" in second.stderr
-        again = subprocess.run([sys.executable, "-m", "ergosearch.cli", "init", "cavity", str(case), "--force"],
-                               capture_output=True, text=True, timeout=60)
+        again = subprocess.run([sys.executable, "-m", "ergosearch.cli", "init", "cavity", str(case), "--force",
+                                *[a for kv in SMALL for a in ("--set", kv)]], capture_output=True, text=True, timeout=60)
         assert again.returncode == 2 and f"pid={first.pid}" in again.stderr
+        assert first.poll() is None, "the first run was still running throughout"
     finally:
-        first.wait(timeout=120)
-    assert first.returncode == 0
-    rows = (case / "postProcessing/metrics.csv").read_text().splitlines()
-    assert len(rows) == 1 + 101  # one run's rows: header + t = 0 .. 20 s, no duplicates
+        first.kill()
+        first.wait()
+    times = [float(r.split(",", 1)[0]) for r in (case / "postProcessing/metrics.csv").read_text().splitlines()[1:]
+             if r.count(",") == 7]
+    assert len(times) > 1 and all(b > a for a, b in zip(times, times[1:]))  # one run's rows, no duplicates
 
 
 @pytest.mark.parametrize("override, key", [(["control.dt=0.1"], "control.dt"), (["targets.seed=5"], "targets.seed"),
-                                           (["transport.D=5e-6"], "transport.D"), (["agents.count=2"], "agents.count")])
+                                           (["transport.D=5e-6"], "transport.D"), (["control.alpha=0.1"], "control.alpha")])
 def test_a_resume_with_another_set_up_is_refused(case, override, key):
     stopped(case)
     before = snapshot(case)
@@ -142,11 +146,14 @@ def test_a_broken_state_falls_back_to_the_previous_time(case, finished, damage):
 
 def test_a_finished_run_resumed_writes_nothing(case):
     before = snapshot(case)
-    mtimes = {p: p.stat().st_mtime_ns for p in case.rglob("*")}
+    def mtimes():  # the lock file is the lock's own bookkeeping, not the case's data
+        return {p: p.stat().st_mtime_ns for p in case.rglob("*") if p.name != ".ergosearch.lock"}
+
+    before_mtimes = mtimes()
     summary = resume(case)
     assert summary.resumed_from == pytest.approx(20.0) and summary.steps == 100
     assert snapshot(case) == before
-    assert {p: p.stat().st_mtime_ns for p in case.rglob("*")} == mtimes
+    assert mtimes() == before_mtimes
 
 
 def test_a_partial_last_row_is_dropped_not_glued(case, finished):
