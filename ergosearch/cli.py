@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import sys
+import zipfile
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated, Iterator, Optional
 
 import typer
 from rich.console import Console
@@ -42,6 +44,33 @@ SET_HELP = ("Override a set-up key, dotted into constant/search.yaml, e.g. --set
             "--set mesh.fvm_cell_size=0.01 (repeatable; values are YAML).")
 
 
+@contextmanager
+def _bad_input(where: object) -> Iterator[None]:
+    """Whatever bad input or the environment can raise inside a command becomes one line naming
+    the file, key or case, and exit 2 (a traceback is left only for what is a fault of ours)."""
+    try:
+        yield
+    except (typer.Exit, KeyboardInterrupt):
+        raise
+    except (SettingsError, CaseFileError) as exc:
+        _fail(str(exc))
+    except MemoryError:
+        _fail(f"{where}: not enough memory for this case on this machine (a finer mesh or grid than it holds: "
+              "coarsen it with --set)")
+    except OSError as exc:
+        _fail(f"{exc.filename or where}: {exc.strerror or exc}")
+    except (zipfile.BadZipFile, EOFError) as exc:
+        _fail(f"{where}: a file of the case is cut short or not what it claims to be ({exc})")
+    except ValueError as exc:  # ours name the file or key; json's say where in the text
+        _fail(str(exc))
+    except Exception as exc:
+        lib = type(exc).__module__.split(".")[0]
+        if lib not in ("pyproj", "shapely", "numba", "netCDF4", "h5py", "h5netcdf", "foamlib", "yaml"):
+            raise
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        _fail(f"{where}: {lib} could not take the input ({type(exc).__name__}: {first})")
+
+
 def _fail(message: str) -> None:
     """One line on stderr, exit 2. The message is text, never markup: paths and keys with square
     brackets are printed as they are."""
@@ -62,15 +91,12 @@ def init(
 
     from ergosearch.case.builder import build_case
 
-    try:
+    with _bad_input(case):
         with Progress(SpinnerColumn(), TextColumn("[progress.description]{task.description}"), TimeElapsedColumn(),
                       console=console, transient=True) as progress:
             task = progress.add_task(f"init {template}", total=None)
             report = build_case(template, case, set_ or [], force=force,
                                 progress=lambda msg: progress.update(task, description=f"init {template}: {msg}"))
-    except (SettingsError, CaseFileError, ValueError) as exc:
-        _fail(str(exc))
-        return
     table = Table(title=f"case {report.path}", show_header=False)
     table.add_row("finite-volume cells", f"{report.n_cells:,}")
     table.add_row("FEM nodes / triangles", f"{report.n_fem_nodes:,} / {report.n_fem_triangles:,}")
@@ -105,7 +131,7 @@ def run(
     from ergosearch.case.folder import Case
     from ergosearch.search.loop import Search, effective_settings
 
-    try:
+    with _bad_input(case):
         c = Case(case)
         s = effective_settings(c, method, set_ or [])
         _ = c.mesh, c.m0, c.D
@@ -114,12 +140,9 @@ def run(
         console.print(f"case {case}: {c.mesh.n_cells:,} cells, {len(flux)} flow snapshot(s), D = {search.D:g} m^2/s"
                       f"{'' if search.D == c.D else f' (set for this run; the case has {c.D:g})'}, "
                       f"method {s['control']['method']}; fluxes: {rep}; targets: {search.targets_note}", markup=False)
-    except (SettingsError, CaseFileError, ValueError) as exc:
-        _fail(str(exc))
-        return
     columns = (TextColumn("[progress.description]{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
                TimeElapsedColumn(), TimeRemainingColumn())
-    try:
+    with _bad_input(case):
         with Progress(*columns, console=console, transient=False) as progress:
             task = progress.add_task("search", total=search.n_steps, info="")
 
@@ -128,9 +151,6 @@ def run(
                     progress.update(task, completed=k, info=f"t={row[0]:.6g} s  eta={row[1]:.4f}  kappa={row[2]:.4f}")
 
             summary = search.run(restart=restart, on_step=on_step)
-    except (SettingsError, CaseFileError, ValueError) as exc:
-        _fail(str(exc))
-        return
     table = Table(title=f"search {case}", show_header=False)
     if summary.resumed_from is not None:
         table.add_row("resumed from", f"t = {summary.resumed_from:g} s")
@@ -167,7 +187,7 @@ def report(
     from ergosearch.report.command import make_report, overlay
     from ergosearch.report.run import Run
 
-    try:
+    with _bad_input(", ".join(map(str, cases))):
         if len(cases) > 1:
             if animate:
                 raise ValueError("--animate draws one case: give a single case folder")
@@ -186,9 +206,6 @@ def report(
                     progress.update(task, description=f"report {cases[0]}: {what}", completed=done, total=total)
 
                 rep = make_report(one, time, animate, progress=say)
-    except (SettingsError, CaseFileError, ValueError) as exc:
-        _fail(str(exc))
-        return
     if len(cases) > 1:
         table = Table(title="overlay")
         for col in ("case", "method", "time (s)", "eta", "kappa", "detected", "outflow", "eta - kappa"):
@@ -225,15 +242,12 @@ def export(
     from ergosearch.case.exports import write_m_netcdf, write_trajectories_geojson
     from ergosearch.case.lock import CaseLock
 
-    try:
+    with _bad_input(case):
         with CaseLock(case, "export"):
             if out is not None:
                 out.mkdir(parents=True, exist_ok=True)
             tracks = write_trajectories_geojson(case, None if out is None else out / "trajectories.geojson")
             grid = write_m_netcdf(case, None if out is None else out / "m.nc", spacing=spacing)
-    except (SettingsError, CaseFileError, ValueError, OSError) as exc:
-        _fail(str(exc))
-        return
     console.print(f"wrote {tracks}\nwrote {grid}", markup=False)
 
 
@@ -308,7 +322,7 @@ def sweep(
     from ergosearch.sweep.points import ERROR_FILE, LAMBDAS, SweepError
     from ergosearch.sweep.runner import run_sweep
 
-    try:
+    with _bad_input(root):
         only_list = [n.strip() for item in (only or []) for n in item.split(",") if n.strip()]
         result = run_sweep(lambdas=_parse_list(lambdas, float, "--lambdas") if lambdas else LAMBDAS,
                            methods=_parse_list(methods, str, "--methods"), seeds=_parse_list(seeds, int, "--seeds"),
@@ -316,8 +330,6 @@ def sweep(
                            scheduler=scheduler, workers=workers, force=force, only=only_list,
                            times=_parse_list(times, float, "--times") if times else None, console=console,
                            report_only=report_only)
-    except (SweepError, SettingsError, CaseFileError, ValueError, OSError) as exc:
-        _fail(str(exc))
     _print_sweep(result, console)
     console.print(f"ran {len(result.ran)}, skipped {len(result.skipped)} finished, failed {len(result.failed)}; "
                   f"{result.seconds:.1f} s. CSV {result.csv}" + (f", figure {result.png}" if result.png else ""),

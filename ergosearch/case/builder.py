@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import shutil
 import time
@@ -101,6 +102,19 @@ def _build_into(s: dict, tdir: Path, dest: Path, progress: Callable[[str], None]
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+MAX_CELLS = 20_000_000  # a finer mesh than 2-core, 24 GB machines hold through a run (1M cells peak at 3.3 GB)
+
+
+def _check_cells(domain, h: float) -> None:
+    """Refuse a cell size whose grid over the domain's box would not fit: the count and memory it needs."""
+    x0, y0, x1, y1 = domain.outer.bounds
+    n = math.ceil((x1 - x0) / h) * math.ceil((y1 - y0) / h)
+    if n > MAX_CELLS:
+        raise SettingsError(f"mesh.fvm_cell_size: {h:g} m gives a grid of {n:.3g} cells over the domain's box (about "
+                            f"{3.4 * n / 1e6:.3g} GB to build, by the 1M-cell case's 3.3 GB); at most "
+                            f"{MAX_CELLS:,} cells: take a cell size >= {math.sqrt((x1 - x0) * (y1 - y0) / MAX_CELLS):.3g} m")
+
+
 def _build(s: dict, tdir: Path, root: Path, dest: Path, say: Callable[[str], None]) -> BuildReport:
     t_start = time.perf_counter()
     timings: dict[str, float] = {}
@@ -139,6 +153,7 @@ def _build(s: dict, tdir: Path, root: Path, dest: Path, say: Callable[[str], Non
         notes.append(("loss of the targets (t = 0)", iso(epoch)))
     t = lap("domain", t)
     say("finite-volume mesh")
+    _check_cells(domain, s["mesh"]["fvm_cell_size"])
     fvm = structured_mesh(domain, s["mesh"]["fvm_cell_size"])
     write_polymesh(fvm, lay.polymesh)
     t = lap("fvm mesh", t)

@@ -149,6 +149,9 @@ def _cell_areas(proj, lon: np.ndarray, lat: np.ndarray) -> np.ndarray:
     return 0.5 * np.abs(s)
 
 
+MAX_GRID_VALUES = 500_000_000  # values of m.nc (4 GB of doubles)
+
+
 def write_m_netcdf(case_path: str | Path, out: str | Path | None = None, spacing: float | None = None) -> Path:
     """Write m of every written time as CF-1.8 netCDF on a regular lon/lat grid; default `out`:
     CASE/postProcessing/m.nc, default `spacing` (m): the FVM cell size. Returns the path written."""
@@ -161,7 +164,14 @@ def write_m_netcdf(case_path: str | Path, out: str | Path | None = None, spacing
     mesh = c.mesh
     proj = domain_from_settings(s, c.layout.constant).projection
     h = float(np.sqrt(np.mean(mesh.cell_areas)))
+    if spacing is not None and not (math.isfinite(spacing) and spacing > 0):
+        raise ValueError(f"--spacing: the grid spacing of m.nc must be a number of metres > 0, got {spacing:g}")
     lon, lat = lonlat_grid(tuple(s["domain"]["bbox"]), spacing or h)
+    n_times = len(written_times(c.path, state=False))
+    if lon.size * lat.size * max(1, n_times) > MAX_GRID_VALUES:
+        raise ValueError(f"--spacing: {spacing or h:g} m gives {lon.size} x {lat.size} grid points x {n_times} times "
+                         f"({8 * lon.size * lat.size * n_times / 1e9:.3g} GB of values); at most {MAX_GRID_VALUES:,}: "
+                         "take a coarser spacing")
     glon, glat = np.meshgrid(lon, lat)
     gx, gy = proj.to_xy(glon.ravel(), glat.ravel())
     tree = cKDTree(mesh.cell_centres[:, :2])

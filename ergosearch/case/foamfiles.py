@@ -10,10 +10,11 @@ from pathlib import Path
 from foamlib import FoamFile
 
 from ergosearch.case.layout import CaseLayout
-from ergosearch.io.foamio import write_dict
+from ergosearch.io.foamio import CaseFileError, read_dict, write_dict
 from ergosearch.mesh.fvmesh import FvMesh
 
-__all__ = ["DIM_M", "DIM_U", "DIM_DT", "boundary_m", "boundary_u", "write_system", "write_transport"]
+__all__ = ["DIM_M", "DIM_U", "DIM_DT", "boundary_m", "boundary_u", "control_times", "check_control_dict", "write_system",
+           "write_transport"]
 
 
 DIM_M = [0, -2, 0, 0, 0, 0, 0]      # m is a 2-D probability density, 1/m^2
@@ -51,18 +52,47 @@ def boundary_u(mesh: FvMesh) -> dict[str, dict]:
     return out
 
 
+def control_times(s: dict) -> dict[str, float]:
+    """controlDict's times for the set-up s (s): the transport substep deltaT (scalarTransportFoam's,
+    control.dt over the substeps, 10 if none set, as the paper), endTime and writeInterval."""
+    return {"deltaT": s["control"]["dt"] / (s["transport"]["substeps"] or 10), "endTime": s["control"]["duration"],
+            "writeInterval": s["control"]["write_interval"]}
+
+
+def check_control_dict(root: Path, s: dict, setup: Path) -> None:
+    """The case's system/controlDict holds the times of its set-up (one source of truth: an
+    OpenFOAM user edits controlDict, an ergosearch user the set-up); raises CaseFileError naming
+    both files and the entry that differs."""
+    path = root / "system/controlDict"
+    got = read_dict(path)
+    for key, want in control_times(s).items():
+        if key not in got:
+            raise CaseFileError(f"{path}: no {key} entry (it must be {want:g} s, from {setup})")
+        value = got[key]
+        try:
+            value = float(value)
+        except (TypeError, ValueError):
+            raise CaseFileError(f"{path}: {key} must be a number of seconds, got {value!r}") from None
+        if not abs(value - want) <= 1e-9 * max(abs(want), 1e-300):
+            name = {"deltaT": "control.dt / transport.substeps", "endTime": "control.duration",
+                    "writeInterval": "control.write_interval"}[key]
+            raise CaseFileError(f"{path}: {key} {value:g} disagrees with {setup} ({name} gives {want:g} s); the two "
+                                "must agree: change the set-up (ergosearch writes controlDict from it with init) or "
+                                "set controlDict back")
+
+
 def write_system(root: Path, s: dict) -> None:
     """Write system/controlDict, fvSchemes and fvSolution for the set-up s (scalarTransportFoam, as the paper)."""
-    dt = s["control"]["dt"] / (s["transport"]["substeps"] or 10)
+    times = control_times(s)
     write_dict(root / "system/controlDict", "controlDict", {
         "application": "scalarTransportFoam",
         "startFrom": "latestTime",
         "startTime": 0,
         "stopAt": "endTime",
-        "endTime": s["control"]["duration"],
-        "deltaT": dt,
+        "endTime": times["endTime"],
+        "deltaT": times["deltaT"],
         "writeControl": "adjustableRunTime",
-        "writeInterval": s["control"]["write_interval"],
+        "writeInterval": times["writeInterval"],
         "purgeWrite": 0,
         "writeFormat": "binary",
         "writePrecision": 17,

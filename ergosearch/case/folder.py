@@ -4,6 +4,8 @@
 from __future__ import annotations
 
 import hashlib
+import math
+import zipfile
 from functools import cached_property
 from pathlib import Path
 
@@ -23,6 +25,9 @@ from ergosearch.physics.currents import Snapshots
 from ergosearch.physics.flow import FluxReport, Projector, imbalance, interpolate_to_faces
 
 __all__ = ["Case"]
+
+
+M0_MAX = 1e100  # 1/m^2: beyond it the WENO smoothness indicators (squares of m) overflow
 
 
 def _digest(paths: list[Path]) -> str:
@@ -58,6 +63,14 @@ class Case:
     def m0(self) -> np.ndarray:
         """m at t = 0 (C,), 1/m^2; nonnegative and finite."""
         m, _ = read_field(self.layout.m0, self.mesh.n_cells, nonnegative=True)
+        with np.errstate(over="ignore"):
+            total = float(np.dot(m, self.mesh.cell_areas))
+        if float(m.max(initial=0.0)) > M0_MAX:
+            raise CaseFileError(f"{self.layout.m0}: m0 reaches {float(m.max()):g} 1/m^2; values beyond {M0_MAX:g} make the "
+                                "transport's squares overflow: normalise m0 (its integral is the probability, 1)")
+        if not (math.isfinite(total) and total > 0):
+            raise CaseFileError(f"{self.layout.m0}: the integral of m0 over the water is {total:g}; it must be finite "
+                                "and > 0 (the search needs probability somewhere, and m0 is normalised by it)")
         return m
 
     @cached_property
@@ -172,7 +185,7 @@ class Case:
                 with np.load(cache) as z:
                     if str(z["key"]) == key:
                         return z["flux"], FluxReport(float(z["before"]), float(z["after"]), float(z["max_flux"]))
-            except (OSError, KeyError, ValueError):
+            except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile):
                 pass  # a broken cache is rebuilt
         vel = self.velocity()
         out, reps = [], []

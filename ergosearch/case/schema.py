@@ -100,7 +100,7 @@ SCHEMA: dict[str, Any] = {
                                   min=1, max=10000),
     },
     "targets": {
-        "count": Key("int", 1000, "Number of simulated targets.", min=0, max=10_000_000),
+        "count": Key("int", 1000, "Number of simulated targets.", min=1, max=10_000_000),
         "seed": Key("int", 1, "Seed of the targets' draws (positions, drift errors, detections).", min=0),
         "sigma": _num("Brownian drift error of each target per control step (standard deviation per axis).", 0.0, "m", min=0),
         "coordinates": Key("str", "xy", "Units of area centres and polygons: 'xy' (metres, case frame) or 'lonlat' "

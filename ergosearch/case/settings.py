@@ -198,7 +198,15 @@ def _cross_check(s: dict, source: str, folder: Path | None = None) -> None:
         if a["kind"] == "uniform" and a["polygon"] is None and a["geojson"] is None \
                 and (a["centre"] is None or a["radius"] <= 0):
             raise SettingsError(f"{where}: a uniform area needs a polygon, a geojson file, or a centre and radius > 0")
+    if tg["source"] == "areas" and not tg["areas"]:
+        raise SettingsError(f"{source}: targets.areas: empty, but targets.source is 'areas': give at least one area "
+                            "where the targets were lost (or targets.source m0 to take m0 from the case's 0/m)")
     ag = s["agents"]
+    turn = ag["speed"] * s["control"]["dt"] / (2 * math.pi)
+    if ag["min_turn_radius"] < turn:
+        raise SettingsError(f"{source}: agents.min_turn_radius: {ag['min_turn_radius']:g} m would turn a UAV more than "
+                            f"a full circle in one control period; it must be >= agents.speed * control.dt / (2 pi) "
+                            f"= {turn:g} m")
     if ag["start"] is not None:
         st = ag["start"]
         if not (isinstance(st, list) and len(st) == ag["count"] and all(
@@ -254,6 +262,11 @@ def load(path: str | Path) -> dict:
         mark = getattr(exc, "problem_mark", None)
         line = f" at line {mark.line + 1}" if mark else ""
         raise SettingsError(f"{path}: not valid YAML{line} ({getattr(exc, 'problem', exc)})") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SettingsError(f"{path}: cannot be read ({getattr(exc, 'strerror', None) or exc})") from None
+    if data is None:
+        raise SettingsError(f"{path}: the set-up file is empty (write the case with `ergosearch init`, or copy a "
+                            "template's set-up)")
     return validate(data, str(path), path.parent)
 
 

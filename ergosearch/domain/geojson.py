@@ -19,6 +19,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import shapely
 import shapely.geometry
 
@@ -155,9 +156,14 @@ def read_land(path: Path) -> list[shapely.Polygon]:
         if not isinstance(gdict, dict) or gdict.get("type") not in ("Polygon", "MultiPolygon"):
             continue
         try:
-            geom = shapely.geometry.shape(gdict)
+            with np.errstate(invalid="ignore"):
+                geom = shapely.geometry.shape(gdict)
         except Exception as exc:  # shapely raises several types on bad coordinates
             raise ValueError(f"{path}: geometry {i}: malformed {gdict.get('type')} ({exc})") from None
+        xy = shapely.get_coordinates(geom)
+        if not np.isfinite(xy).all():
+            k = int(np.flatnonzero(~np.isfinite(xy).all(axis=1))[0])
+            raise ValueError(f"{path}: geometry {i}: coordinate {k} is not a finite [lon, lat] ({xy[k].tolist()})")
         for poly in polygons_of(geom):
             filled = shapely.Polygon(poly.exterior)  # holes in land are lakes: fill them
             land.extend(polygons_of(filled if filled.is_valid else shapely.make_valid(filled)))

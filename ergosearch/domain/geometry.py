@@ -136,8 +136,16 @@ class Projection:
         if crs is None:
             self._fwd = self._inv = None
         else:
-            self._fwd = pyproj.Transformer.from_crs(LONLAT_CRS, crs, always_xy=True)
-            self._inv = pyproj.Transformer.from_crs(crs, LONLAT_CRS, always_xy=True)
+            try:
+                ref = pyproj.CRS.from_user_input(crs)
+            except pyproj.exceptions.CRSError as exc:
+                raise ValueError(f"domain.crs: {crs!r} is not a coordinate reference system pyproj knows "
+                                 f"({str(exc).splitlines()[0]})") from None
+            if not ref.is_projected or any(a.unit_name not in ("metre", "meter") for a in ref.axis_info):
+                raise ValueError(f"domain.crs: {crs!r} ({ref.name}) is not a projected CRS in metres; the domain "
+                                 "needs one, e.g. its UTM zone (EPSG:32633 for 12-18 deg E, north)")
+            self._fwd = pyproj.Transformer.from_crs(LONLAT_CRS, ref, always_xy=True)
+            self._inv = pyproj.Transformer.from_crs(ref, LONLAT_CRS, always_xy=True)
 
     def to_xy(self, lon, lat) -> tuple[np.ndarray, np.ndarray]:
         """Project lon/lat (deg) to x/y (m)."""

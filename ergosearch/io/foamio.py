@@ -132,7 +132,11 @@ def read_field(path: str | Path, n_cells: int, components: int = 1,
         boundary = f.boundary_field.as_dict() if "boundaryField" in f else {}
     except Exception as exc:
         raise CaseFileError(f"{path}: not a readable OpenFOAM field ({_first_line(exc)})") from None
-    arr = np.asarray(raw, dtype=float)
+    try:
+        arr = np.asarray(raw, dtype=float)
+    except (TypeError, ValueError):
+        text = str(raw)
+        raise CaseFileError(f"{path}: internalField must hold numbers, got {text[:60]!r}") from None
     want = (n_cells,) if components == 1 else (n_cells, components)
     if arr.ndim == 0 or (components > 1 and arr.shape == (components,)):
         arr = np.broadcast_to(arr, want).copy()

@@ -63,12 +63,23 @@ from ergosearch.physics.weno import WenoLattice
 __all__ = ["Transport", "CFL_LIMIT", "DIVERGENCE_TOLERANCE"]
 
 WENO_COURANT = 0.8          # Courant number (sum of outflow) of a weno5 substep; its linear limit is about 1.4
+MAX_SUBSTEPS = 100_000      # per control period: beyond it D or the flow is out of reach of the mesh
 CFL_LIMIT = 0.99             # fraction of the proven stability bound that a substep may use
 DIVERGENCE_TOLERANCE = 1e-9  # largest cell imbalance of the fluxes, relative to the largest face flux
 NONORTH_TOLERANCE = 1e-6     # |Sf - c_f d| / |Sf| above which a mesh gets the non-orthogonal correction
 NONORTH_BUDGET = 0.5         # share of the stability budget reserved for the limited correction
 TINY = 1e-200                # m < TINY / (domain area) is set to 0
 PARALLEL_MIN_CELLS = 20000   # smaller meshes run on one thread (a parallel region costs more than it saves)
+
+
+def _substeps_needed(dt: float, rate: float) -> float:
+    """Substeps a control period of dt s needs at the stability rate (1/s); ValueError past MAX_SUBSTEPS."""
+    need = dt * rate / CFL_LIMIT
+    if not need <= MAX_SUBSTEPS:
+        raise ValueError(f"the transport's stability bound needs {need:.3g} substeps per control period of {dt:g} s "
+                         f"(at most {MAX_SUBSTEPS:,}): the diffusion D or the flow speed (flow.scale, 0/U) is far "
+                         "beyond what this mesh and control.dt resolve")
+    return need
 
 
 class Transport:
@@ -286,8 +297,13 @@ class Transport:
 
     def n_substeps(self, t: float, dt: float) -> int:
         """Substeps for the control period [t, t + dt]: `substeps`, or more where stability needs them."""
-        hmax = self.max_stable_dt(t, t + dt) * CFL_LIMIT
-        return max(self.substeps, math.ceil(dt / hmax) if hmax < math.inf else 1)
+        rate = 1.0 / self.max_stable_dt(t, t + dt)
+        return max(self.substeps, math.ceil(_substeps_needed(dt, rate)) if rate > 0 else 1)
+
+    def check_period(self, dt: float) -> None:
+        """Raise ValueError if a control period of dt s would need more than MAX_SUBSTEPS substeps
+        anywhere in the flow's time span (checked before a run writes anything)."""
+        _substeps_needed(dt, float(self._rates.max(initial=0.0)))
 
     def step(self, m: np.ndarray, t: float, dt: float) -> tuple[np.ndarray, float]:
         """Advance m (C,) 1/m^2 from t to t + dt (s). Returns (m_new, probability that flowed out)."""

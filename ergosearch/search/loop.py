@@ -26,6 +26,7 @@ import numpy as np
 
 from ergosearch.case import settings as settings_mod
 from ergosearch.case.exports import write_m_netcdf, write_trajectories_geojson
+from ergosearch.case.foamfiles import check_control_dict
 from ergosearch.case.folder import Case
 from ergosearch.case.lock import CaseLock
 from ergosearch.case.layout import time_name
@@ -35,6 +36,7 @@ from ergosearch.case.settings import SettingsError
 from ergosearch.io.foamio import CaseFileError
 from ergosearch.case.rules import domain_from_settings, run_diffusion
 from ergosearch.physics.budget import MassBudget
+from ergosearch.physics.probability import GridField
 from ergosearch.physics.sampler import FlowSampler
 from ergosearch.physics.sensing import point_exposure
 from ergosearch.search.agents import Swarm, advance, heading_rate, wrap
@@ -73,6 +75,7 @@ class Search:
         self.case = case
         self.layout = case.layout
         self.s = s
+        check_control_dict(case.path, case.settings, case.layout.setup)  # one source of truth for the times
         mesh = self.mesh = case.mesh
         self.areas = mesh.cell_areas
         ctl, ag = s["control"], s["agents"]
@@ -88,6 +91,8 @@ class Search:
         run_flux = flux if scale == 1.0 else flux * scale  # no copy of the flux history unless scaled
         self.m_field = make_field(case, s, run_flux, self.sampler, self.D, open_sea=not self.domain.outer_is_wall)
         del run_flux
+        if isinstance(self.m_field, GridField) and self.m_field.transport is not None:
+            self.m_field.transport.check_period(self.dt)  # a hopeless D or flow: refused before anything is written
         self.potential = make_potential(case, s)
         self.sensor = sensor_of(s)
         self.v = float(ag["speed"])

@@ -54,7 +54,7 @@ MARKER = "sweep-done.json"
 ERROR_FILE = "sweep-error.txt"
 
 
-class SweepError(Exception):
+class SweepError(ValueError):
     """A sweep that cannot start (bad options, a root holding another base)."""
 
 
