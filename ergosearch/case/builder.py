@@ -208,6 +208,7 @@ def _build(s: dict, tdir: Path, root: Path, dest: Path, say: Callable[[str], Non
                                  f"{n_land} on land, {n_out} outside the domain"))
         notes.append(("m0", f"kernel density of the particles, bandwidth {h[0]:.4g} x {h[1]:.4g} m"))
     else:
+        settings_mod.require_areas(s, "the template with --set")
         areas = areas_in_metres(s, domain.projection)
         m0 = initial_density(areas, cell_xy, fvm.cell_areas,
                              where=f"{s['name']} set-up (template and --set): targets.areas")

@@ -198,9 +198,6 @@ def _cross_check(s: dict, source: str, folder: Path | None = None) -> None:
         if a["kind"] == "uniform" and a["polygon"] is None and a["geojson"] is None \
                 and (a["centre"] is None or a["radius"] <= 0):
             raise SettingsError(f"{where}: a uniform area needs a polygon, a geojson file, or a centre and radius > 0")
-    if tg["source"] == "areas" and not tg["areas"]:
-        raise SettingsError(f"{source}: targets.areas: empty, but targets.source is 'areas': give at least one area "
-                            "where the targets were lost (or targets.source m0 to take m0 from the case's 0/m)")
     ag = s["agents"]
     turn = ag["speed"] * s["control"]["dt"] / (2 * math.pi)
     if ag["min_turn_radius"] < turn:
@@ -238,6 +235,15 @@ def _cross_check(s: dict, source: str, folder: Path | None = None) -> None:
                                     f"landing (t = {previous:g} s)")
             previous = f[1]
         m["schedule"] = [[float(a), float(b)] for a, b in sch]
+
+
+def require_areas(s: dict, source: str) -> None:
+    """Targets drawn from targets.areas need at least one area (checked where they are drawn: a
+    set-up may leave them out when m0 and the targets come from elsewhere)."""
+    tg = s["targets"]
+    if tg["source"] == "areas" and not tg["areas"]:
+        raise SettingsError(f"{source}: targets.areas: empty, but targets.source is 'areas': give at least one area "
+                            "where the targets were lost (or targets.source m0 to take m0 from the case's 0/m)")
 
 
 def validate(data: Any, source: str = "search set-up", folder: str | Path | None = None) -> dict:

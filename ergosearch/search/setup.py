@@ -132,6 +132,7 @@ def target_origin(case: Case, s: dict, domain: Domain) -> tuple[str, str]:
     mesh, m0 = case.mesh, case.m0
     xy, a = mesh.cell_centres[:, :2], mesh.cell_areas
     src = s["targets"]["source"]
+    settings_mod.require_areas(s, f"{case.layout.setup} (with this run's --set)")
     if src == "m0":
         return "m0", "drawn from 0/m (targets.source m0)"
     if src == "opendrift":

@@ -30,7 +30,8 @@ from ergosearch.case.builder import SETUP_HEADER, build_case
 from ergosearch.case.folder import Case
 from ergosearch.case.foamfiles import write_system
 from ergosearch.case.layout import CaseLayout, time_name
-from ergosearch.case.output import last_time, latest_time
+from ergosearch.case.lock import CaseLock
+from ergosearch.case.output import clear_after, last_time, latest_time
 from ergosearch.physics.flow import cell_velocity, mean_speed
 
 __all__ = ["LAMBDAS", "METHODS", "BASE", "MARKER", "ERROR_FILE", "SweepError", "lambda_name", "point_name", "Point", "nominal_flow", "make_points", "write_json", "read_json", "ensure_base", "prepare_point", "is_finished"]
@@ -179,8 +180,24 @@ def _header(p: Point) -> str:
 
 
 def prepare_point(root: Path, base: Path, base_settings: dict, p: Point, force: bool) -> bool:
-    """Make (or update) the case folder of a point; returns whether its run must start from t = 0.
-    A point folder that is already right is not touched (not even its mtimes)."""
+    """Make (or update) the case folder of a point so that its run only has to be resumed: a run of
+    another set-up (or one past T) is cleared here, under the case's lock (CaseBusy if another
+    process still writes it), so that a retried task resumes from the last written time instead
+    of starting again. Returns whether the folder's run was cleared. A point folder that is already
+    right is not touched (not even its mtimes)."""
+    if _must_restart(root, base, base_settings, p, force):
+        path = root / p.name
+        with CaseLock(path, "sweep: clearing a point's run"):
+            clear_after(path, 0.0)
+            lay = CaseLayout(path)
+            for f in [*lay.run_logs, lay.targets, lay.used_setup, path / MARKER, path / ERROR_FILE]:
+                f.unlink(missing_ok=True)
+            shutil.rmtree(lay.time_dir(0.0) / "uniform", ignore_errors=True)
+        return True
+    return False
+
+
+def _must_restart(root: Path, base: Path, base_settings: dict, p: Point, force: bool) -> bool:
     path = root / p.name
     s = _point_settings(base_settings, p)
     if force and path.exists():
@@ -195,7 +212,7 @@ def prepare_point(root: Path, base: Path, base_settings: dict, p: Point, force: 
         write_system(tmp, s)
         (tmp / CaseLayout(root / p.name).foam_file.name).touch()
         tmp.rename(path)
-        return True
+        return False  # nothing to clear
     try:
         current = settings_mod.load(CaseLayout(path).setup)
     except Exception:  # a broken set-up file is rewritten

@@ -33,6 +33,7 @@ from rich.text import Text
 
 from ergosearch.case.folder import Case
 from ergosearch.case.layout import CaseLayout
+from ergosearch.case.lock import CaseBusy
 from ergosearch.case.output import last_time, read_csv
 from ergosearch.runtime import cores
 from ergosearch.sweep.points import (BASE, ERROR_FILE, LAMBDAS, MARKER, METHODS, Point, SweepError, ensure_base,
@@ -69,6 +70,11 @@ def run_point(path: str, params: dict, restart: bool) -> dict:
         _single_threaded()
         from ergosearch.search.loop import Search
 
+        done = read_json(case_path / MARKER)
+        if done is not None and done.get("status") == "done" and all(done.get(k) == v for k, v in params.items()):
+            last = last_time(CaseLayout(case_path).metrics)
+            if last is not None and last >= float(params["T"]) - 1e-9:
+                return done  # finished already (a task run twice): never computed again
         case = Case(case_path)
         s = case.settings
         got = {"scale": s["flow"]["scale"], "method": s["control"]["method"], "seed": s["targets"]["seed"],
@@ -176,7 +182,12 @@ def run_sweep(lambdas: Sequence[float] = LAMBDAS, methods: Sequence[str] = METHO
             if not force and is_finished(root / p.name, p):
                 result.skipped.append(p.name)
                 continue
-            todo.append((p, prepare_point(root, base, base_settings, p, force)))
+            try:
+                prepare_point(root, base, base_settings, p, force)
+            except CaseBusy as exc:  # a task of an earlier sweep still writes it
+                result.failed[p.name] = str(exc)
+                continue
+            todo.append((p, False))  # every run resumes: a retried task goes on from its last written time
         say(f"sweep {root}: {len(points)} points (lambda x method x seed), T = {T:g} s, nominal lambda "
             f"{info['lambda']:.4g} (v = {info['agent_speed']:g} m/s, mean|w| = {info['mean_speed']:.4g} m/s); "
             f"{len(result.skipped)} finished, {len(todo)} to run")

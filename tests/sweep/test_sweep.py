@@ -180,3 +180,38 @@ def test_the_acceptance_checks():
     seeds = _rows([(50, "dynamic", 1, 0.38, 0.40), (50, "dynamic", 2, 0.50, 0.52), (50, "static", 1, 0.40, 0.7),
                    (50, "static", 2, 0.40, 0.7)])
     assert [c.status for c in sw.check_acceptance(seeds)] == ["pass", "n/a", "pass"]
+
+
+def test_a_finished_point_run_again_is_not_computed_again(first, root):
+    """A task that runs twice (a retry after its worker died, a second client) returns the marker."""
+    from ergosearch.sweep.runner import run_point
+
+    name = "lam1000-static"
+    before = mtimes(root)
+    params = next(p for p in first.points if p.name == name).params()
+    t0 = time.perf_counter()
+    marker = run_point(str(root / name), params, False)
+    assert marker["status"] == "done" and marker["name"] == name
+    assert time.perf_counter() - t0 < 5.0
+    assert mtimes(root) == before
+
+
+def test_a_retried_point_resumes_from_its_last_written_time(first, root, tmp_path):
+    """A point whose task was cut off part-way resumes (the run's outputs are cleared only when its
+    set-up changed, by prepare_point under the case's lock), and ends with the same numbers."""
+    from ergosearch.sweep.runner import run_point
+
+    name = "lam0001-static"
+    case = tmp_path / name
+    shutil.copytree(root / name, case)
+    reference = (case / "postProcessing/metrics.csv").read_bytes()
+    (case / sw.MARKER).unlink()
+    c = Case(case)
+    # cut off after 60 % of T, with a state written every 6 s (write_interval changes no number)
+    from ergosearch.search.loop import effective_settings
+    Search(c, effective_settings(c, None, ["control.write_interval=6"])).run(
+        restart=True, stop_after=int(0.6 * T / c.settings["control"]["dt"]))
+    params = next(p for p in first.points if p.name == name).params()
+    marker = run_point(str(case), params, False)
+    assert marker["status"] == "done" and marker["resumed_from"] is not None and marker["resumed_from"] > 0
+    assert (case / "postProcessing/metrics.csv").read_bytes() == reference
