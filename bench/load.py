@@ -20,19 +20,27 @@ BUSY = "while True: pass"
 
 
 @contextmanager
-def competing_load(n: int | None = None) -> Iterator[list[subprocess.Popen]]:
-    """n (default: one per core) busy-looping Python processes for the duration of the block; they
-    are killed on leaving it, whatever happens inside."""
-    procs = [subprocess.Popen([sys.executable, "-c", BUSY], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL) for _ in range(n or cores())]
+def _running(commands: list[list[str]], settle: float) -> Iterator[list[subprocess.Popen]]:
+    """The commands as processes for the duration of the block (after `settle` s, checked still
+    running); killed on leaving it, whatever happens inside."""
+    procs = [subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+             for cmd in commands]
     try:
-        time.sleep(0.5)  # let them be scheduled before the timing starts
+        time.sleep(settle)
+        for p in procs:
+            if p.poll() is not None:
+                raise RuntimeError(f"a competing process exited with code {p.returncode}: {p.args}")
         yield procs
     finally:
         for p in procs:
             p.kill()
         for p in procs:
             p.wait()
+
+
+def competing_load(n: int | None = None):
+    """n (default: one per core) busy-looping Python processes for the duration of the block."""
+    return _running([[sys.executable, "-c", BUSY] for _ in range(n or cores())], 0.5)
 
 
 _RUN_LOOP = """
@@ -47,23 +55,11 @@ while True:  # the cavity scenario at its default size, over and over, as `ergos
 """
 
 
-@contextmanager
-def competing_runs(work: Path, n: int = 2) -> Iterator[list[subprocess.Popen]]:
+def competing_runs(work: Path, n: int = 2):
     """n other ergosearch runs (the cavity template, its default size, each in its own case under
-    work, restarted whenever it ends) for the duration of the block; killed on leaving it."""
+    work, restarted whenever it ends) for the duration of the block; past their set-up (reading
+    the case, factorising) before it starts."""
     from benchcases import case_in
 
     cases = [case_in(work, f"peer-{k}", "cavity") for k in range(n)]
-    procs = [subprocess.Popen([sys.executable, "-c", _RUN_LOOP, str(c)], stdin=subprocess.DEVNULL,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for c in cases]
-    try:
-        time.sleep(5.0)  # past their set-up (reading the case, factorising): into their stepping
-        for p in procs:
-            if p.poll() is not None:
-                raise RuntimeError(f"a competing ergosearch run exited with code {p.returncode}")
-        yield procs
-    finally:
-        for p in procs:
-            p.kill()
-        for p in procs:
-            p.wait()
+    return _running([[sys.executable, "-c", _RUN_LOOP, str(c)] for c in cases], 5.0)

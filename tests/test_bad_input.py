@@ -44,10 +44,12 @@ def startup() -> float:
 
 
 def files_of(root: Path) -> dict[str, bytes]:
+    """Every file under root but the lock's own bookkeeping and constant/cache (derived from the
+    inputs and keyed by their hash: a valid but hopeless flow is cached before the run refuses it)."""
     if not root.exists():
         return {}
     return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
-            if p.is_file() and p.name != ".ergosearch.lock"}
+            if p.is_file() and p.name != ".ergosearch.lock" and "cache" not in p.relative_to(root).parts[:2]}
 
 
 @pytest.fixture(scope="module")
@@ -233,7 +235,11 @@ RUN = [
     ("U text", _u_list(lambda n: " ".join(["(1 2 x)"] * n)), [], ["0/U", "holds 'x'"]),
     ("U macro", _write("0/U", _field("volVectorField", "", "uniform $speed", 0, "[0 1 -1 0 0 0 0]")), [],
      ["0/U", "$speed"]),
+    ("U huge", _write("0/U", _field("volVectorField", "", "uniform (1e300 0 0)", 0, "[0 1 -1 0 0 0 0]")), [],
+     ["substeps", "0/U"]),
     # transportProperties
+    ("DT huge", _write("constant/transportProperties", "FoamFile { format ascii; class dictionary; object t; }\n"
+                                                        "DT 1e300;\n"), [], ["substeps", "diffusion D"]),
     ("DT text", _write("constant/transportProperties", "FoamFile { format ascii; class dictionary; object t; }\n"
                                                         "DT abc;\n"), [], ["transportProperties", "DT"]),
     ("DT missing", _write("constant/transportProperties", "FoamFile { format ascii; class dictionary; object t; }\n"
@@ -308,6 +314,8 @@ OTHER = [
      ["agents[0]"]),
     ("init crs unknown", lambda root: (["init", "unije", root / "n", "--set", "domain.crs=EPSG:999999"], root / "n"),
      ["domain.crs", "EPSG:999999"]),
+    ("init crs geographic", lambda root: (["init", "unije", root / "n", "--set", "domain.crs=EPSG:4326"], root / "n"),
+     ["domain.crs", "not a projected CRS in metres"]),
     ("init coastline a folder", lambda root: (["init", "unije", root / "n", "--set", f"domain.coastline={root}"],
                                               root / "n"), ["coastline"]),
     ("init coastline NaN", lambda root: (["init", "unije", root / "n", "--set",
