@@ -236,11 +236,15 @@ def export(
     case: Path = typer.Argument(..., help="A case folder with a run (a geojson domain: it has a position on Earth)."),
     out: Optional[Path] = typer.Option(None, "--out", help="Folder for the files (default: CASE/postProcessing)."),
     spacing: Optional[float] = typer.Option(None, "--spacing", help="Grid spacing of m.nc, m (default: the cell size)."),
+    tolerance: float = typer.Option(10.0, "--tolerance", help="Waypoint thinning tolerance of the flight plans, m "
+                                                              "(the flown path stays within it plus the arcs' sagitta)."),
 ) -> None:
-    """Real data out: the agents' tracks per flight as GeoJSON (lon/lat) and m as CF-netCDF on a lon/lat grid.
+    """Real data out: the agents' tracks per flight as GeoJSON (lon/lat), m as CF-netCDF on a lon/lat grid, and
+    flight plans per UAV and flight (QGroundControl .plan, MAVLink waypoints, KML with times, GPX).
     A finished run writes both itself; this writes them for any run, also an unfinished one."""
     from ergosearch.case.exports import write_m_netcdf, write_trajectories_geojson
     from ergosearch.case.lock import CaseLock
+    from ergosearch.case.plans import write_flight_plans
 
     with _bad_input(case):
         with CaseLock(case, "export"):
@@ -248,7 +252,10 @@ def export(
                 out.mkdir(parents=True, exist_ok=True)
             tracks = write_trajectories_geojson(case, None if out is None else out / "trajectories.geojson")
             grid = write_m_netcdf(case, None if out is None else out / "m.nc", spacing=spacing)
-    console.print(f"wrote {tracks}\nwrote {grid}", markup=False)
+            plans = write_flight_plans(case, None if out is None else out / "plans", eps=tolerance)
+    console.print(f"wrote {tracks}\nwrote {grid}\nwrote {len(plans)} flight plan files into {plans[-1].parent} "
+                  "(QGroundControl .plan, MAVLink .waypoints per UAV and flight; flights.kml, flights.gpx)",
+                  markup=False)
 
 
 def _parse_list(text: str | None, kind, what: str) -> list:

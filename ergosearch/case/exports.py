@@ -81,6 +81,18 @@ def _read_agents(path: Path) -> dict[str, np.ndarray]:
     return cols
 
 
+def flights_of(a: dict[str, np.ndarray]):
+    """(agent, flight, row indices in time order) of every flight with two rows or more in the
+    columns of agents.csv (`_read_agents`)."""
+    agent, flight = a["agent"].astype(np.int64), a["flight"].astype(np.int64)
+    for ag in np.unique(agent):
+        for fl in np.unique(flight[(agent == ag) & (flight > 0)]):
+            idx = np.flatnonzero((agent == ag) & (flight == fl))
+            idx = idx[np.argsort(a["time"][idx], kind="stable")]
+            if len(idx) >= 2:
+                yield int(ag), int(fl), idx
+
+
 def _time_text(t: float, epoch: np.datetime64 | None) -> str | None:
     if epoch is None:
         return None
@@ -97,23 +109,17 @@ def write_trajectories_geojson(case_path: str | Path, out: str | Path | None = N
     lon, lat = proj.to_lonlat(a["x"], a["y"])
     epoch = c.epoch
     features = []
-    agent, flight = a["agent"].astype(np.int64), a["flight"].astype(np.int64)
-    for ag in np.unique(agent):
-        for fl in np.unique(flight[(agent == ag) & (flight > 0)]):
-            idx = np.flatnonzero((agent == ag) & (flight == fl))
-            idx = idx[np.argsort(a["time"][idx], kind="stable")]
-            if len(idx) < 2:
-                continue
-            t = a["time"][idx]
-            coords = np.round(np.column_stack([lon[idx], lat[idx]]), COORD_DECIMALS).tolist()
-            features.append({
-                "type": "Feature",
-                "geometry": {"type": "LineString", "coordinates": coords},
-                "properties": {"agent": int(ag), "flight": int(fl), "start": float(t[0]), "end": float(t[-1]),
-                               "start_time": _time_text(float(t[0]), epoch), "end_time": _time_text(float(t[-1]), epoch),
-                               "loss_time": iso(epoch) if epoch is not None else None,
-                               "times": [float(v) for v in t]},
-            })
+    for ag, fl, idx in flights_of(a):
+        t = a["time"][idx]
+        coords = np.round(np.column_stack([lon[idx], lat[idx]]), COORD_DECIMALS).tolist()
+        features.append({
+            "type": "Feature",
+            "geometry": {"type": "LineString", "coordinates": coords},
+            "properties": {"agent": int(ag), "flight": int(fl), "start": float(t[0]), "end": float(t[-1]),
+                           "start_time": _time_text(float(t[0]), epoch), "end_time": _time_text(float(t[-1]), epoch),
+                           "loss_time": iso(epoch) if epoch is not None else None,
+                           "times": [float(v) for v in t]},
+        })
     doc = {"type": "FeatureCollection", "name": f"{c.settings['name']} agent trajectories", "features": features}
     return _atomic_write(out, lambda p: p.write_text(json.dumps(doc, separators=(",", ":"))))
 

@@ -176,6 +176,8 @@ SCHEMA: dict[str, Any] = {
                     "m or deg", nullable=True),
         "loss_time": Key("time", None, "When the targets were lost (t = 0), ISO 8601, UTC; null: the first time of "
                          "targets.file or flow.file (init writes it here) or, without files, unknown.", nullable=True),
+        "altitude": _num("Flight altitude above the take-off point, for the flight plans (QGroundControl .plan, "
+                         "MAVLink waypoints, KML, GPX); the search itself is planar.", 60.0, "m", min=0, open_min=True),
         "return_to_base": Key("bool", False, "Fly back so as to land within the endurance (searching on the way)."),
         "schedule": Key("any", None, "Instead of delay/flights/endurance/break: the flights as a list of "
                         "[take-off, landing] times from the loss of the targets.", "s"),

@@ -29,6 +29,7 @@ from ergosearch.case.exports import write_m_netcdf, write_trajectories_geojson
 from ergosearch.case.foamfiles import check_control_dict
 from ergosearch.case.folder import Case
 from ergosearch.case.lock import CaseLock
+from ergosearch.case.plans import write_flight_plans
 from ergosearch.case.layout import time_name
 from ergosearch.case.output import (AGENTS, METRICS, TIMING, CsvLog, TimeState, clear_after, covered_until, read_time,
                                     write_start, write_targets, write_time, written_times)
@@ -323,6 +324,7 @@ class Search:
         if self.k >= self.n_steps and self.s["domain"]["kind"] == "geojson":
             write_trajectories_geojson(path)  # real data out: GIS and SAR tools open these
             write_m_netcdf(path)
+            write_flight_plans(path)          # and what an autopilot or Google Earth loads
         return self._summary(resumed, t_start, worst, notes)
 
     def _summary(self, resumed: float | None, t_start: float, worst: float, notes: list[str]) -> RunSummary:

@@ -30,7 +30,7 @@ __all__ = ["effective_settings", "pinned_setup", "pin_changes", "sensor_of", "ma
 
 
 # set-up keys a resumed run may change: they change what is written or how far it runs, not the numbers
-UNPINNED = ("name", "control.duration", "control.write_interval")
+UNPINNED = ("name", "control.duration", "control.write_interval", "mission.altitude")
 
 
 def pinned_setup(s: dict, D: float, inputs: str) -> dict:
