@@ -9,6 +9,7 @@ what is allowed.
 from __future__ import annotations
 
 import copy
+import datetime as _dt
 import math
 import re
 from pathlib import Path
@@ -18,6 +19,7 @@ import yaml
 
 from ergosearch.case.schema import SCHEMA, Items, Key
 from ergosearch.domain.epoch import parse_iso
+from ergosearch.domain.units import to_si
 
 __all__ = ["SettingsError", "Key", "Items", "SCHEMA", "load", "validate", "apply_overrides", "dump", "keys_table"]
 
@@ -49,6 +51,27 @@ def _is_number(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
+SI_UNITS = ("m", "s", "m/s", "m^2", "m^2/s")  # keys in these units also take text with a unit (domain.units)
+
+
+def _without_zone(value: Any) -> bool:
+    """A date-time typed without a zone (text, or what YAML makes of an unquoted one)."""
+    if isinstance(value, _dt.datetime):
+        return value.tzinfo is None
+    if isinstance(value, _dt.date):
+        return True  # a day without a time or a zone
+    if isinstance(value, str):
+        t = value.strip()
+        if t.endswith(("Z", "z")):
+            return False
+        try:
+            d = _dt.datetime.fromisoformat(t)
+        except ValueError:
+            return False  # not a date-time at all: parse_iso says so
+        return d.tzinfo is None
+    return False
+
+
 def _check_value(key: Key, value: Any, where: str) -> Any:
     if value is None:
         if key.nullable or key.default is None:
@@ -59,6 +82,11 @@ def _check_value(key: Key, value: Any, where: str) -> Any:
     if k == "float":
         if isinstance(value, str) and _FLOAT.match(value.strip()):
             value = float(value)  # YAML 1.1 reads 1e-6 (no dot) as a string
+        elif isinstance(value, str) and key.unit in SI_UNITS:
+            try:
+                value = to_si(value, key.unit)  # "19.4kn", "0.027 nmi", "3h", "PT3H": to SI here, at the edge
+            except ValueError as exc:
+                raise SettingsError(f"{where}: {exc}") from None
         ok = _is_number(value)
         value = float(value) if ok else value
     elif k == "int":
@@ -73,6 +101,9 @@ def _check_value(key: Key, value: Any, where: str) -> Any:
     elif k == "place":
         ok = bool(value.strip())
     elif k == "time":
+        if _without_zone(value):
+            raise SettingsError(f"{where}: {value!s} has no time zone; give one, e.g. {str(value).strip()}Z for UTC "
+                                "or +02:00 for CEST (a time without a zone would be taken as UTC silently)")
         try:
             value = parse_iso(value)
         except ValueError:

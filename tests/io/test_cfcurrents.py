@@ -133,7 +133,7 @@ def test_bad_current_files_name_the_file_and_what_is_wrong(tmp_path):
                                              r"2026-07-14T05:55:00Z \(\+ control.duration = 21300 s\)"):
         unije(tmp_path, short)
     with pytest.raises(CaseFileError, match=r"short\.nc: the current covers .* the mission needs 2026-07-13T23:00:00Z"):
-        unije(tmp_path, short, "mission.loss_time=2026-07-13T23:00:00", "control.duration=600")
+        unije(tmp_path, short, "mission.loss_time=2026-07-13T23:00:00Z", "control.duration=600")
     junk = tmp_path / "junk.nc"
     junk.write_bytes(b"this is not netCDF\n" * 10)
     with pytest.raises(CaseFileError, match=r"junk\.nc: cannot be read as netCDF"):
