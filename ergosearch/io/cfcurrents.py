@@ -63,6 +63,7 @@ class CurrentGrid:
     north: np.ndarray
     names: tuple[str, str]
     depth: float | None = None  # the level taken, m (None without a depth axis)
+    filled: tuple = ()          # the file times without any valid value, filled in time from their neighbours
 
 
 def _open(path: Path):
@@ -210,8 +211,30 @@ def _read(ds, path: Path) -> CurrentGrid:
     bad = ~np.isfinite(east) | ~np.isfinite(north) | (np.abs(east) > 100) | (np.abs(north) > 100)
     east[bad] = np.nan
     north[bad] = np.nan
+    filled = _fill_gaps(east, north, times, path, (ename, nname)) if times is not None else ()
     return CurrentGrid(path=path, lon=lon, lat=lat, times=times, east=np.ascontiguousarray(east),
-                       north=np.ascontiguousarray(north), names=(ename, nname), depth=depth)
+                       north=np.ascontiguousarray(north), names=(ename, nname), depth=depth, filled=filled)
+
+
+def _fill_gaps(east: np.ndarray, north: np.ndarray, times: np.ndarray, path: Path, names) -> tuple:
+    """File times with no valid value at all (an HF-radar hour that failed) are filled in place by
+    linear interpolation in time between the nearest valid times before and after, node by node
+    (where both have a value); returns the times filled. A gap at either end has no neighbour: left
+    empty (a mission that needs it is refused there, naming the time)."""
+    empty = [k for k in range(len(times)) if not (np.isfinite(east[k]) & np.isfinite(north[k])).any()]
+    valid = [k for k in range(len(times)) if k not in set(empty)]
+    filled = []
+    for k in empty:
+        before = [v for v in valid if v < k]
+        after = [v for v in valid if v > k]
+        if not before or not after:
+            continue
+        a, b = before[-1], after[0]
+        w = float((times[k] - times[a]) / (times[b] - times[a]))
+        for arr in (east, north):
+            arr[k] = (1 - w) * arr[a] + w * arr[b]  # NaN where either neighbour is land or missing
+        filled.append(iso(times[k]))
+    return tuple(filled)
 
 
 def _grid_lon(grid: CurrentGrid, lon: np.ndarray) -> np.ndarray:
@@ -227,11 +250,14 @@ def sample_grid(grid: CurrentGrid, lon: np.ndarray, lat: np.ndarray, steps: np.n
     """East and north (S, N) m/s of the grid's time steps `steps` (default all) at points lon/lat (N,)
     deg: bilinear, over the water nodes only (renormalised), nearest water node where all four are
     land. Returns east, north, the number of points with some and with only land nodes around
-    (worst over the steps). Raises CaseFileError if a point is outside the grid."""
+    (worst over the steps). Points up to half a grid cell outside the outer nodes take the edge's
+    values; raises CaseFileError if a point is further outside the grid."""
     qlon, qlat = _grid_lon(grid, lon), np.asarray(lat, dtype=float)
     gl, gp = grid.lon, grid.lat
-    tol = 1e-9
-    if (qlon.min() < gl[0] - tol or qlon.max() > gl[-1] + tol or qlat.min() < gp[0] - tol or qlat.max() > gp[-1] + tol):
+    # half a grid cell beyond the outer nodes is taken from the edge (a file subset exactly to the
+    # box, as `copernicusmarine subset` returns it, has its last nodes on the box's edges)
+    tx, ty = 0.5 * (gl[1] - gl[0]) + 1e-9, 0.5 * (gp[1] - gp[0]) + 1e-9
+    if (qlon.min() < gl[0] - tx or qlon.max() > gl[-1] + tx or qlat.min() < gp[0] - ty or qlat.max() > gp[-1] + ty):
         raise CaseFileError(f"{grid.path}: the current grid does not cover {where}: the file covers lon "
                             f"[{gl[0]:.4f}, {gl[-1]:.4f}] lat [{gp[0]:.4f}, {gp[-1]:.4f}], the domain's cells lie "
                             f"in lon [{qlon.min():.4f}, {qlon.max():.4f}] lat [{qlat.min():.4f}, {qlat.max():.4f}]")

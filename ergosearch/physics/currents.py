@@ -124,13 +124,16 @@ class CurrentsReport:
     n_partial: int             # cells with some land nodes in their stencil (weights renormalised)
     n_nearest: int             # cells with only land nodes around (nearest water node)
     grid_extent: tuple[float, float, float, float]  # lon0, lat0, lon1, lat1
+    filled: tuple = ()         # file times without a valid value, filled from their neighbours
 
     def __str__(self) -> str:
         t = f"{len(self.times)} snapshot(s) from {self.n_file_times} file time(s)"
         if self.epoch is not None:
             t += f", t = 0 at {iso(self.epoch)}"
+        gaps = (f"; {len(self.filled)} empty file time(s) filled in time from their neighbours "
+                f"({', '.join(self.filled[:3])}{', ...' if len(self.filled) > 3 else ''})") if self.filled else ""
         return (f"{self.path.name}: {self.names[0]}/{self.names[1]}, {t}; {self.n_partial} of {self.n_cells} cells "
-                f"next to land in the file (water nodes only), {self.n_nearest} from the nearest water node")
+                f"next to land in the file (water nodes only), {self.n_nearest} from the nearest water node{gaps}")
 
 
 def _snapshot_steps(grid: CurrentGrid, epoch: np.datetime64, duration: float) -> tuple[np.ndarray, np.ndarray]:
@@ -173,5 +176,6 @@ def currents_on_mesh(grid: CurrentGrid, mesh: FvMesh, projection: Projection, ep
     rep = CurrentsReport(path=grid.path, names=grid.names, n_file_times=len(grid.east), times=times,
                          epoch=epoch if grid.times is not None else None, n_cells=mesh.n_cells, n_partial=n_partial,
                          n_nearest=n_nearest, grid_extent=(float(grid.lon[0]), float(grid.lat[0]),
-                                                           float(grid.lon[-1]), float(grid.lat[-1])))
+                                                           float(grid.lon[-1]), float(grid.lat[-1])),
+                         filled=grid.filled)
     return Snapshots(times=times, velocity=vel), rep

@@ -156,3 +156,34 @@ def test_cli_init_with_a_current_file_and_its_errors(tmp_path):
     assert bad.exit_code == 2 and "Traceback" not in bad.output
     assert "currents.nc: the current covers" in bad.output
     assert not (tmp_path / "bad").exists() and not list(tmp_path.glob(".bad*"))
+
+
+def test_a_file_subset_exactly_to_the_box_is_taken(tmp_path):
+    """`copernicusmarine subset` returns the nodes inside the box, the outer ones on its edges: the
+    cells within half a grid cell outside them take the edge's values."""
+    lon = np.linspace(14.27, 14.38, 12)   # the template's box, edge to edge
+    lat = np.linspace(44.57, 44.70, 14)
+    nc = cmems_currents(tmp_path / "subset.nc", 0.1, 0.05, lon=lon, lat=lat)
+    c = Case(unije(tmp_path, nc).path)
+    assert np.isfinite(c.velocity().velocity).all()
+    far = cmems_currents(tmp_path / "small.nc", 0.1, 0.05, lon=np.linspace(14.29, 14.38, 12), lat=lat)
+    with pytest.raises(CaseFileError, match="small.nc: the current grid does not cover"):
+        unije(tmp_path, far, name="v")  # 0.02 deg (1.6 km) short in the west: more than half a cell
+
+
+def test_an_empty_hour_is_filled_from_its_neighbours_and_reported(tmp_path):
+    """One HF-radar hour with no valid value: linear in time between the hours around it."""
+    east = lambda h, LON, LAT: np.full_like(LON, np.nan) if h == 3 else 0.1 + 0.02 * h + 0 * LON  # noqa: E731
+    nc = cmems_currents(tmp_path / "gap.nc", east, 0.0)
+    rep = unije(tmp_path, nc)
+    notes = dict(rep.notes)
+    assert "1 empty file time(s) filled in time from their neighbours (2026-07-14T03:00:00Z)" in notes["currents"]
+    grid = read_currents(nc)
+    assert grid.filled == ("2026-07-14T03:00:00Z",)
+    ok = np.isfinite(grid.east[2]) & np.isfinite(grid.east[4])
+    np.testing.assert_allclose(grid.east[3][ok], 0.5 * (grid.east[2][ok] + grid.east[4][ok]))
+    # an empty first hour has no neighbour before it: the mission that needs it is refused, naming it
+    first = cmems_currents(tmp_path / "first.nc", lambda h, LON, LAT: np.full_like(LON, np.nan) if h == 0
+                           else 0.1 + 0 * LON, 0.0)
+    with pytest.raises(CaseFileError, match=r"first.nc: uo/vo at 2026-07-14T00:00:00Z has no valid \(water\) value"):
+        unije(tmp_path, first, name="w")
