@@ -72,7 +72,12 @@ def _times(ds, dim: str, path: Path) -> np.ndarray:
         raise CaseFileError(f"{path}: no '{dim}' coordinate: the output times of the trajectories are unknown")
     vals = np.asarray(ds[dim].values)
     if np.issubdtype(vals.dtype, np.datetime64):
-        return vals.astype("datetime64[ns]")
+        vals = vals.astype("datetime64[ns]")
+        d = np.diff(vals).astype(np.int64)
+        if len(d) and not (np.all(d > 0) or np.all(d < 0)):
+            raise CaseFileError(f"{path}: the output times are neither increasing nor decreasing (repeated or "
+                                "shuffled times); an OpenDrift file has them in order, forward or backward")
+        return vals
     units = str(ds[dim].attrs.get("units", "no units"))
     raise CaseFileError(f"{path}: the time axis could not be decoded as CF time ({units!r})")
 
@@ -94,12 +99,13 @@ def _layout(ds, path: Path):
 
 
 def first_time(path: str | Path) -> np.datetime64:
-    """The first output time of a trajectory file (its seeding time, for OpenDrift), datetime64 UTC."""
+    """The earliest output time of a trajectory file, datetime64 UTC: the seeding time of a forward
+    OpenDrift run, the estimated loss of a backtracking one (its times run backwards)."""
     path = Path(path)
     ds = _open(path)
     try:
         _, _, tdim, _ = _layout(ds, path)
-        return _times(ds, tdim, path)[0]
+        return _times(ds, tdim, path).min()  # a backtracking run's earliest time is its estimate of the loss
     finally:
         ds.close()
 
@@ -129,6 +135,8 @@ def read_particles(path: str | Path, when: np.datetime64) -> DriftParticles:
             active &= st == _active_value(status)
     finally:
         ds.close()
+    if len(times) > 1 and times[-1] < times[0]:  # a backtracking run (time steps < 0): read in time order
+        times, lon, lat, active = times[::-1], lon[:, ::-1], lat[:, ::-1], active[:, ::-1]
     when = np.datetime64(when, "ns")
     t = seconds_since(times, when)  # output times relative to `when`, s
     if t[0] > _TIME_TOL or t[-1] < -_TIME_TOL:

@@ -167,3 +167,27 @@ def test_a_replaced_m0_cannot_match_the_files_particles(case, tmp_path):
     assert r.exit_code == 2 and "targets.source" in r.output
     s2 = dict(s, targets=dict(s["targets"], source="m0"))
     assert target_origin(c, s2, dom)[0] == "m0"
+
+
+def test_a_backtracking_file_is_read_in_time_order(tmp_path):
+    """OpenDrift run backwards (negative time step) writes its times descending: the particles at a
+    clock time are the same as in the forward file, and its earliest time is the estimated loss."""
+    from datafiles import opendrift_trajectories
+
+    rng = np.random.default_rng(2)
+    lon0, lat0 = 14.33 + 0.002 * rng.standard_normal(50), 44.64 + 0.002 * rng.standard_normal(50)
+    fwd = opendrift_trajectories(tmp_path / "fwd.nc", lon0, lat0)
+    with xr.open_dataset(fwd) as ds:
+        back = ds.isel(time=slice(None, None, -1)).load()
+    back.to_netcdf(tmp_path / "back.nc", encoding={"time": {"units": "seconds since 1970-01-01 00:00:00",
+                                                            "dtype": "float64"}})
+    when = T0 + np.timedelta64(150, "m")
+    a, b = read_particles(fwd, when), read_particles(tmp_path / "back.nc", when)
+    np.testing.assert_array_equal(a.lon, b.lon)
+    np.testing.assert_array_equal(a.lat, b.lat)
+    from ergosearch.io.opendrift import first_time
+    assert first_time(tmp_path / "back.nc") == T0
+    shuffled = xr.open_dataset(fwd).isel(time=[0, 2, 1, 3]).load()
+    shuffled.to_netcdf(tmp_path / "shuffled.nc")
+    with pytest.raises(CaseFileError, match="shuffled.nc: the output times are neither increasing nor decreasing"):
+        read_particles(tmp_path / "shuffled.nc", when)
