@@ -225,7 +225,10 @@ def report(
         if "max_step_seconds" in s:
             table.add_row("time per step (median / max)", f"{1000 * s['median_step_seconds']:.2f} / "
                           f"{1000 * s['max_step_seconds']:.2f} ms (dt = {1000 * s['dt']:g} ms)")
-        table.add_row("drawn time", f"t = {rep.time:g} s")
+        table.add_row("drawn time", f"t = {rep.time:g} s" + (f" ({s['drawn_clock_time']})" if s.get("drawn_clock_time")
+                                                              else ""))
+        if s.get("loss_time"):
+            table.add_row("loss of the targets", s["loss_time"])
     console.print(table)
     for f in rep.files:
         console.print(f"wrote {f}", highlight=False, markup=False)

@@ -67,6 +67,8 @@ def make_report(case: str | Path | Run, time: float | None = None, animate: bool
         files += animation.animate(run, out / "search", progress=say)
     summary = run.summary()
     summary["drawn_time"] = t
+    summary["loss_time"] = run.settings["mission"]["loss_time"]
+    summary["drawn_clock_time"] = figures.clock(run, t)  # UTC, or None without a loss time
     summary["files"] = [str(f) for f in files + [out / "report.json"]]
     (out / "report.json").write_text(json.dumps(summary, indent=1) + "\n")
     files.append(out / "report.json")

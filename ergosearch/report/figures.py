@@ -71,6 +71,55 @@ def _fmt_time(t: float) -> str:
     return f"{t:g} s ({h} h {rem // 60:02d} min)"
 
 
+def clock(run: Run, t: float) -> str | None:
+    """The UTC clock time of t s after the loss ('2026-07-14 05:30 UTC'), or None without a loss time."""
+    e = run.case.epoch
+    if e is None:
+        return None
+    when = np.datetime64(e, "s") + np.timedelta64(int(round(t)), "s")
+    return str(when).replace("T", " ")[:16] + " UTC"
+
+
+def _graticule(ax, run: Run, x0: float, y0: float, x1: float, y1: float) -> None:
+    """Lon/lat lines over a projected domain (thin, labelled at the bottom and left edges)."""
+    proj = run.domain.projection
+    corners = proj.to_lonlat(np.array([x0, x1, x1, x0]), np.array([y0, y0, y1, y1]))
+    lo0, lo1, la0, la1 = corners[0].min(), corners[0].max(), corners[1].min(), corners[1].max()
+    step = next(s for s in (0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0)
+                if max(lo1 - lo0, la1 - la0) / s <= 8)
+    sample = np.linspace(0.0, 1.0, 60)
+    for lon in np.arange(np.ceil(lo0 / step) * step, lo1, step):
+        x, y = proj.to_xy(np.full(60, lon), la0 + (la1 - la0) * sample)
+        ax.plot(x, y, color="0.45", lw=0.5, ls=(0, (2, 3)), zorder=6, gid="graticule-lon")
+        xb = float(proj.to_xy(np.array([lon]), np.array([la0]))[0][0])
+        if x0 < xb < x1:
+            ax.annotate(f"{lon:.3f}°E".rstrip("0").replace(".°", "°"), (xb, y0), xytext=(0, 2),
+                        textcoords="offset points", fontsize=6, color="0.3", ha="center", va="bottom")
+    for lat in np.arange(np.ceil(la0 / step) * step, la1, step):
+        x, y = proj.to_xy(lo0 + (lo1 - lo0) * sample, np.full(60, lat))
+        ax.plot(x, y, color="0.45", lw=0.5, ls=(0, (2, 3)), zorder=6, gid="graticule-lat")
+        yb = float(proj.to_xy(np.array([lo0]), np.array([lat]))[1][0])
+        if y0 < yb < y1:
+            ax.annotate(f"{lat:.3f}°N".rstrip("0").replace(".°", "°"), (x0, yb), xytext=(2, 0),
+                        textcoords="offset points", fontsize=6, color="0.3", ha="left", va="center")
+
+
+def _clock_axis(ax, run: Run, div: float) -> None:
+    """A top axis in UTC clock time (HH:MM) over a bottom axis of time since the loss / div."""
+    if run.case.epoch is None:
+        return
+    top = ax.secondary_xaxis("top")
+    lo, hi = (v * div for v in ax.get_xlim())
+    day = np.datetime64(run.case.epoch, "s")
+    s0 = float((day - day.astype("datetime64[D]")) / np.timedelta64(1, "s"))  # seconds after midnight at t = 0
+    step = next(st for st in (60, 120, 300, 600, 900, 1800, 3600, 7200, 10800, 21600, 43200, 86400)
+                if (hi - lo) / st <= 8)
+    first = np.ceil((s0 + lo) / step) * step - s0
+    top.set_xticks(np.arange(first, hi + 1e-9, step) / div)  # on whole clock minutes / hours
+    top.xaxis.set_major_formatter(FuncFormatter(lambda v, _: (clock(run, v * div) or "")[11:16]))
+    top.set_xlabel(f"UTC, {clock(run, 0.0)[:10]}", fontsize=8)
+
+
 def _ms(x: float) -> str:
     """Milliseconds, readably."""
     return f"{x:.0f}" if x >= 100 else f"{x:.2g}" if x < 1 else f"{x:.3g}"
@@ -196,11 +245,14 @@ def domain_figure(run: Run, frame: Frame, fig: Figure | None = None) -> Figure:
     if d.crs is not None:
         ax.set_xlabel(f"easting ({unit}, {d.crs})")
         ax.set_ylabel(f"northing ({unit})")
+        _graticule(ax, run, x0, y0, x1, y1)
     else:
         ax.set_xlabel(f"x ({unit})")
         ax.set_ylabel(f"y ({unit})")
     flight = "" if frame.flight is None else (", on the ground" if frame.flight == 0 else f", flight {frame.flight}")
-    ax.set_title(f"{run.settings['name']} ({run.method}): t = {_fmt_time(frame.time)}{flight}\n"
+    at = clock(run, frame.time)
+    ax.set_title(f"{run.settings['name']} ({run.method}): t = {_fmt_time(frame.time)}{f', {at}' if at else ''}"
+                 f"{flight}\n"
                  f"η = {frame.eta:.3f}, κ = {frame.kappa:.3f}", loc="left")
     if handles:
         fig.legend(handles=handles, loc="outside lower center", ncol=3, frameon=False)
@@ -243,7 +295,8 @@ def eta_kappa_figure(run: Run) -> Figure:
         ax.fill_between([], [], color="0.92", label="agents on the ground")
     ax.set_xlim(t[0], t[-1] if t[-1] > t[0] else t[0] + 1)
     ax.set_ylim(0, max(0.05, 1.08 * float(max(m["eta"].max(), m["kappa"].max(), m["outflow"].max()))))
-    ax.set_xlabel(f"time ({unit})")
+    ax.set_xlabel(f"time since the loss ({unit})")
+    _clock_axis(ax, run, div)  # after set_xlim: its ticks fall on whole clock minutes within the limits
     ax.set_ylabel("fraction of the targets / probability")
     ax.grid(alpha=0.3)
     ax.legend(loc="upper left", frameon=False)
@@ -308,7 +361,9 @@ def overlay_figure(runs: list[Run], time: float | None = None) -> Figure:
     top = max(max(float(r.metrics["eta"].max()), float(r.metrics["kappa"].max())) for r in runs)
     ax.set_ylim(0, max(0.05, 1.1 * top))
     ax.set_xlim(0, max(float(r.metrics["time"][-1]) for r in runs) / div or 1)
-    ax.set_xlabel(f"time ({unit})")
+    ax.set_xlabel(f"time since the loss ({unit})")
+    if len({str(r.case.epoch) for r in runs}) == 1:  # one loss time: the clock axis holds for all
+        _clock_axis(ax, runs[0], div)
     ax.set_ylabel("fraction of the targets / probability")
     ax.grid(alpha=0.3)
     ax.legend(handles=handles, loc="upper left", frameon=False)

@@ -194,3 +194,46 @@ def test_overlay_labels_tell_runs_apart_by_the_D_they_used():
     a, b = labels([run("U", None), run("U0", 0.0)])
     assert a == "U (dynamic, D = 5.04 m²/s)" and b == "U0 (dynamic, D = 0 m²/s)"
     assert labels([run("U", None), run("V", None)]) == ["U (dynamic)", "V (dynamic)"]
+
+
+def test_a_case_with_a_loss_time_shows_utc_clock_times_and_a_lon_lat_graticule(tmp_path):
+    """Figures and tables in UTC clock time when the case has a loss time; the domain figure's
+    graticule lines are lines of constant longitude / latitude (checked back through pyproj)."""
+    import pyproj
+
+    from ergosearch.case.builder import build_case
+    from ergosearch.case.folder import Case
+    from ergosearch.report import figures
+    from ergosearch.report.command import make_report
+    from ergosearch.report.run import Run
+    from ergosearch.search.loop import Search
+
+    path = build_case("unije", tmp_path / "u", ["mesh.fvm_cell_size=250", "mesh.fem_size=500", "control.duration=600",
+                                                "control.write_interval=300", "mission.delay=0", "targets.count=50",
+                                                "flow.duration=1800", "mission.loss_time=2026-07-14T03:30:00+02:00"]).path
+    c = Case(path)
+    Search(c, c.settings).run(restart=True)
+    rep = make_report(path, None, False)
+    assert rep.summary["loss_time"] == "2026-07-14T01:30:00Z"
+    assert rep.summary["drawn_clock_time"] == "2026-07-14 01:40 UTC"   # t = 600 s
+    run = Run(path)
+    fig = figures.domain_figure(run, run.frame(600.0))
+    ax = fig.axes[0]
+    assert "2026-07-14 01:40 UTC" in ax.get_title(loc="left")
+    to_ll = pyproj.Transformer.from_crs(c.settings["domain"]["crs"], "EPSG:4326", always_xy=True)
+    lons = [ln for ln in ax.lines if ln.get_gid() == "graticule-lon"]
+    lats = [ln for ln in ax.lines if ln.get_gid() == "graticule-lat"]
+    assert len(lons) >= 2 and len(lats) >= 2
+    for ln in lons:
+        lon, _ = to_ll.transform(*ln.get_data())
+        assert np.ptp(lon) < 1e-9
+    for ln in lats:
+        _, lat = to_ll.transform(*ln.get_data())
+        assert np.ptp(lat) < 1e-9
+    ek = figures.eta_kappa_figure(run)
+    top = [a for a in ek.axes[0].child_axes]
+    assert top and "UTC, 2026-07-14" in top[0].get_xlabel()
+    ek.canvas.draw()
+    labels = [t.get_text() for t in top[0].get_xticklabels() if t.get_text()]
+    assert labels and all(len(t) == 5 and t[2] == ":" for t in labels)  # HH:MM
+    assert labels[0].startswith("01:")
