@@ -11,6 +11,7 @@ from __future__ import annotations
 import errno
 import fcntl
 import os
+import socket
 import sys
 import time
 from pathlib import Path
@@ -82,9 +83,14 @@ class CaseLock:
                 if pid != os.getpid() and _alive(pid):
                     os.close(fd)
                     raise CaseBusy(f"{self.case}: in use by {' '.join(holder)}; one writer at a time") from None
-        os.ftruncate(fd, 0)
-        os.write(fd, f"pid={os.getpid()} ({self.what}, {os.path.basename(sys.argv[0]) or 'python'}) since "
-                     f"{time.strftime('%Y-%m-%dT%H:%M:%S%z')}\n".encode())
+        try:
+            os.ftruncate(fd, 0)
+            os.write(fd, f"pid={os.getpid()} on {socket.gethostname()} ({self.what}, "
+                         f"{os.path.basename(sys.argv[0]) or 'python'}) since {time.strftime('%Y-%m-%dT%H:%M:%S%z')}\n"
+                         .encode())
+        except OSError as exc:  # a full disk: the lock is not kept half-taken
+            os.close(fd)
+            raise CaseFileError(f"{self.path}: cannot write the case's lock file ({exc.strerror})") from None
         self._fd = fd
         self._held[key] = 1
         return self

@@ -51,7 +51,7 @@ def threads() -> int:
 class ThreadChoice:
     """Serial or parallel for one kernel call site, by the time per unit of work each has taken
     lately (median of the last `window` calls). Each way is tried `window` times first (after one
-    warm-up call each, which compiles), then the faster is used; the other is tried again every
+    warm-up call each, which compiles; the serial way first), then the faster is used; the other is tried again every
     `probe_every` calls, and on the next call when the one in use takes more than `jump` times its
     recent median. With `n_threads` 1 it is always serial and times nothing; `way` "parallel" or
     "serial" fixes the way (benchmarks and tests), "measured" (default) chooses."""
@@ -68,7 +68,7 @@ class ThreadChoice:
         self._times = {False: deque(maxlen=window), True: deque(maxlen=window)}
         self._warm = {False: False, True: False}
         self._calls = 0
-        self._probe = False
+        self._probe: bool | None = None  # a way to try on the next call
         self.parallel_calls = 0
         self.serial_calls = 0
 
@@ -84,7 +84,9 @@ class ThreadChoice:
             if not self._warm[way] or len(self._times[way]) < self.window:
                 return way
         best = self._median(True) < self._median(False)
-        if self._probe or self._calls % self.probe_every == 0:
+        if self._probe is not None:
+            return self._probe  # the way other than the one that turned slow
+        if self._calls % self.probe_every == 0:
             return not best
         return best
 
@@ -101,10 +103,10 @@ class ThreadChoice:
             self._warm[parallel] = True
             return
         times = self._times[parallel]
-        was_probe = self._probe
-        self._probe = False
+        was_probe = self._probe is not None
+        self._probe = None
         if len(times) == self.window and not was_probe and seconds_per_unit > self.jump * self._median(parallel):
-            self._probe = True  # much slower than lately: is the other way faster now?
+            self._probe = not parallel  # much slower than lately: is the other way faster now?
         times.append(seconds_per_unit)
 
     @property

@@ -210,7 +210,7 @@ class Search:
                 notes.append(f"{where}: passed over, its state does not fit this case ({exc})")
                 continue
             return t, notes
-        raise CaseFileError(f"{path}: no written time can be resumed from ({'; '.join(notes[-3:])}); use --restart")
+        raise CaseFileError(f"{path}: no written time can be resumed from ({'; '.join(notes[:3])}); use --restart")
 
     # -- one control step -----------------------------------------------------------------------
     def step(self) -> list[float]:
@@ -281,6 +281,8 @@ class Search:
         t_start = _time.perf_counter()
         resumed, notes = (None, []) if restart else self._resume_point()
         if resumed is not None and self.k >= self.n_steps:  # finished: nothing to compute, nothing written
+            if not lay.targets.is_file():  # ... but for the end products, if a kill came before them
+                self._write_end_products()
             return self._summary(resumed, t_start, 0.0, notes)
         if resumed is not None:
             clear_after(path, resumed)
@@ -319,13 +321,18 @@ class Search:
             metrics.close()
             agents.close()
             timing.close()
-        tg = self.targets
-        write_targets(lay.targets, tg.xy, tg.status, tg.t_detect, tg.agent)
-        if self.k >= self.n_steps and self.s["domain"]["kind"] == "geojson":
-            write_trajectories_geojson(path)  # real data out: GIS and SAR tools open these
-            write_m_netcdf(path)
-            write_flight_plans(path)          # and what an autopilot or Google Earth loads
+        self._write_end_products()
         return self._summary(resumed, t_start, worst, notes)
+
+    def _write_end_products(self) -> None:
+        """targets.csv, and at the end of a run on Earth the GeoJSON tracks, m.nc and the flight plans.
+        The exports come first: targets.csv is the mark that they are all there."""
+        lay, tg = self.layout, self.targets
+        if self.k >= self.n_steps and self.s["domain"]["kind"] == "geojson":
+            write_trajectories_geojson(lay.root)  # real data out: GIS and SAR tools open these
+            write_m_netcdf(lay.root)
+            write_flight_plans(lay.root)          # and what an autopilot or Google Earth loads
+        write_targets(lay.targets, tg.xy, tg.status, tg.t_detect, tg.agent)
 
     def _summary(self, resumed: float | None, t_start: float, worst: float, notes: list[str]) -> RunSummary:
         row = self.metrics_row()

@@ -201,7 +201,10 @@ def _must_restart(root: Path, base: Path, base_settings: dict, p: Point, force: 
     path = root / p.name
     s = _point_settings(base_settings, p)
     if force and path.exists():
-        shutil.rmtree(path)
+        old = root / f".{p.name}.old-{os.getpid()}"
+        with CaseLock(path, "sweep --force: replacing a point"):  # CaseBusy while an earlier task still writes it
+            path.rename(old)
+        shutil.rmtree(old, ignore_errors=True)
     if not path.is_dir():
         tmp = root / f".{p.name}.tmp-{os.getpid()}"
         shutil.rmtree(tmp, ignore_errors=True)

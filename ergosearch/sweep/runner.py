@@ -73,7 +73,8 @@ def run_point(path: str, params: dict, restart: bool) -> dict:
         done = read_json(case_path / MARKER)
         if done is not None and done.get("status") == "done" and all(done.get(k) == v for k, v in params.items()):
             last = last_time(CaseLayout(case_path).metrics)
-            if last is not None and last >= float(params["T"]) - 1e-9:
+            dt = float(Case(case_path).settings["control"]["dt"])
+            if last is not None and last >= float(params["T"]) - 0.5 * dt:  # as is_finished: the run ends on a step
                 return done  # finished already (a task run twice): never computed again
         case = Case(case_path)
         s = case.settings
@@ -99,6 +100,8 @@ def run_point(path: str, params: dict, restart: bool) -> dict:
         return marker
     except Exception as exc:  # reported by the client, with the folder to look in
         tb = traceback.format_exc()
+        if "--restart" in str(exc):  # the sweep's way to start a point again
+            exc = type(exc)(f"{exc} (for this sweep point: ergosearch sweep --force --only {case_path.name})")
         try:
             (case_path / ERROR_FILE).write_text(tb)
         except OSError:

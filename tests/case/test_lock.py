@@ -34,7 +34,7 @@ def test_a_second_writer_is_refused_naming_the_holder(tmp_path):
     p = hold(tmp_path)
     try:
         t0 = time.perf_counter()
-        with pytest.raises(CaseBusy, match=rf"in use by pid={p.pid} \(run"):
+        with pytest.raises(CaseBusy, match=rf"in use by pid={p.pid} on \S+ \(run"):
             with CaseLock(tmp_path, "export"):
                 pass
         assert time.perf_counter() - t0 < 1.0  # refused at once, not after a wait

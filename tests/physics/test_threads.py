@@ -21,7 +21,7 @@ def drive(choice: ThreadChoice, cost, calls: int) -> list[bool]:
 
 def test_threads_follow_affinity_numba_and_the_environment(monkeypatch):
     monkeypatch.delenv("ERGOSEARCH_THREADS", raising=False)
-    assert threads() == min(cores(), numba.config.NUMBA_NUM_THREADS)
+    assert threads() == min(cores(), numba.get_num_threads())
     before = numba.get_num_threads()
     numba.set_num_threads(1)  # a caller's own limit (a Dask worker thread) is kept
     try:
@@ -31,7 +31,7 @@ def test_threads_follow_affinity_numba_and_the_environment(monkeypatch):
     monkeypatch.setenv("ERGOSEARCH_THREADS", "1")
     assert threads() == 1
     monkeypatch.setenv("ERGOSEARCH_THREADS", "64")
-    assert threads() == min(cores(), numba.config.NUMBA_NUM_THREADS)
+    assert threads() == min(cores(), numba.get_num_threads())
     for bad in ("two", "0", "-3", "1.5"):
         monkeypatch.setenv("ERGOSEARCH_THREADS", bad)
         with pytest.raises(ValueError, match="ERGOSEARCH_THREADS"):

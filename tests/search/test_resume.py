@@ -195,3 +195,13 @@ def test_covered_until():
         p.write_text("time,a\n")
         assert cu(p, 0.0, 0.2) is None
         assert cu(Path(d) / "none.csv", 0.0, 0.2) is None
+
+
+def test_end_products_lost_to_a_kill_are_written_by_the_resume(case):
+    """A kill after the last time directory but before targets.csv: the resume computes nothing and
+    writes what the end of the run writes."""
+    targets = case / "postProcessing/targets.csv"
+    reference = targets.read_bytes()
+    targets.unlink()
+    summary = resume(case)
+    assert summary.steps == 100 and targets.read_bytes() == reference

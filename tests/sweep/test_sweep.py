@@ -215,3 +215,21 @@ def test_a_retried_point_resumes_from_its_last_written_time(first, root, tmp_pat
     marker = run_point(str(case), params, False)
     assert marker["status"] == "done" and marker["resumed_from"] is not None and marker["resumed_from"] > 0
     assert (case / "postProcessing/metrics.csv").read_bytes() == reference
+
+
+def test_a_forced_point_still_written_by_another_process_is_not_replaced(first, root, client):
+    """`sweep --force` replaces a point's folder only under its lock: while an earlier sweep's task
+    (here another process holding the lock) writes it, the point is reported, not deleted."""
+    name = "lam0050-static"
+    hold = subprocess.Popen([sys.executable, "-c", "import sys, time\nfrom ergosearch.case.lock import CaseLock\n"
+                             "with CaseLock(sys.argv[1], 'run'):\n    print('held', flush=True)\n    time.sleep(60)",
+                             str(root / name)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert hold.stdout.readline().strip() == "held"
+        before = mtimes(root)
+        again = run(root, client, only=[name], force=True)
+        assert list(again.failed) == [name] and f"pid={hold.pid}" in again.failed[name]
+        assert mtimes(root) == before  # nothing of the point deleted or rewritten
+    finally:
+        hold.kill()
+        hold.wait()
