@@ -184,6 +184,9 @@ def write_m_netcdf(case_path: str | Path, out: str | Path | None = None, spacing
     dist, cell = tree.query(np.column_stack([gx, gy]), p=np.inf, distance_upper_bound=0.5 * h * (1 + 1e-9))
     inside = np.isfinite(dist)
     times = [(tw, d / "m") for tw, d in written_times(c.path, state=False)]
+    t_start = c.targets_time
+    if t_start > 0:  # OpenDrift: 0/m is the density at the targets' time, which the run wrote as its own time
+        times = [(tw, d) for tw, d in times if tw >= t_start - 1e-9] or [(t_start, times[0][1])]
     if not times:
         raise CaseFileError(f"{c.path}: no time directory holds an m")
     m = np.full((len(times), glon.size), np.nan)

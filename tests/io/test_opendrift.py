@@ -191,3 +191,24 @@ def test_a_backtracking_file_is_read_in_time_order(tmp_path):
     shuffled.to_netcdf(tmp_path / "shuffled.nc")
     with pytest.raises(CaseFileError, match="shuffled.nc: the output times are neither increasing nor decreasing"):
         read_particles(tmp_path / "shuffled.nc", when)
+
+
+def test_m_nc_starts_at_the_targets_time_not_at_the_loss(case, tmp_path):
+    """0/m holds the density at the targets' time (3 h after the loss): m.nc's first slice is stamped
+    then, not at the loss (t = 0)."""
+    import shutil
+
+    import netCDF4
+
+    from ergosearch.case.exports import write_m_netcdf
+    from ergosearch.search.loop import Search, effective_settings
+
+    path = tmp_path / "c"
+    shutil.copytree(case.path, path)
+    c = Case(path)
+    Search(c, effective_settings(c, None, ["control.duration=11400"])).run(restart=True)  # 10 min of search
+    out = write_m_netcdf(path, tmp_path / "m.nc")
+    with netCDF4.Dataset(out) as ds:
+        t = netCDF4.num2date(ds["time"][:], ds["time"].units, only_use_cftime_datetimes=False)
+        assert str(t[0])[:19] == "2026-07-14 03:00:00"
+        assert np.all(np.diff(ds["time"][:]) > 0)
