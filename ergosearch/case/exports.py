@@ -39,7 +39,8 @@ from ergosearch.io.foamio import CaseFileError, read_field
 from ergosearch.case.output import read_csv
 from ergosearch.case.output import written_times
 
-__all__ = ["is_geographic", "write_trajectories_geojson", "write_m_netcdf", "lonlat_grid"]
+__all__ = ["is_geographic", "geographic_case", "read_agents", "flights_of", "clock_text", "atomic_write",
+           "write_trajectories_geojson", "write_m_netcdf", "lonlat_grid"]
 
 COORD_DECIMALS = 7  # GeoJSON lon/lat decimals: 1e-7 deg is about 1 cm
 _WGS84_A, _WGS84_F = 6378137.0, 1.0 / 298.257223563
@@ -50,7 +51,8 @@ def is_geographic(case_path: str | Path) -> bool:
     return Case(case_path).settings["domain"]["kind"] == "geojson"
 
 
-def _geographic_case(case_path: str | Path) -> Case:
+def geographic_case(case_path: str | Path) -> Case:
+    """The case, if its domain has a position on Earth; ValueError naming it otherwise."""
     c = Case(case_path)
     if c.settings["domain"]["kind"] != "geojson":
         raise ValueError(f"{c.path}: a {c.settings['domain']['kind']} domain has no geographic position; "
@@ -58,7 +60,8 @@ def _geographic_case(case_path: str | Path) -> Case:
     return c
 
 
-def _atomic_write(out: Path, write) -> Path:
+def atomic_write(out: Path, write) -> Path:
+    """`write(tmp)` into a temporary file beside `out`, then renamed over it: no half-written export."""
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
     try:
@@ -69,7 +72,8 @@ def _atomic_write(out: Path, write) -> Path:
     return out
 
 
-def _read_agents(path: Path) -> dict[str, np.ndarray]:
+def read_agents(path: Path) -> dict[str, np.ndarray]:
+    """The columns of postProcessing/agents.csv (a flight column of 1 added where it is missing)."""
     if not path.is_file():
         raise CaseFileError(f"{path}: no agent trajectories (run the search first)")
     cols = read_csv(path)
@@ -83,7 +87,7 @@ def _read_agents(path: Path) -> dict[str, np.ndarray]:
 
 def flights_of(a: dict[str, np.ndarray]):
     """(agent, flight, row indices in time order) of every flight with two rows or more in the
-    columns of agents.csv (`_read_agents`)."""
+    columns of agents.csv (`read_agents`)."""
     agent, flight = a["agent"].astype(np.int64), a["flight"].astype(np.int64)
     for ag in np.unique(agent):
         for fl in np.unique(flight[(agent == ag) & (flight > 0)]):
@@ -93,7 +97,8 @@ def flights_of(a: dict[str, np.ndarray]):
                 yield int(ag), int(fl), idx
 
 
-def _time_text(t: float, epoch: np.datetime64 | None) -> str | None:
+def clock_text(t: float, epoch: np.datetime64 | None) -> str | None:
+    """ISO 8601 UTC text of t s after `epoch` (the loss of the targets), or None without one."""
     if epoch is None:
         return None
     return iso(np.datetime64(epoch, "ns") + np.timedelta64(int(round(t * 1e9)), "ns"))
@@ -102,9 +107,9 @@ def _time_text(t: float, epoch: np.datetime64 | None) -> str | None:
 def write_trajectories_geojson(case_path: str | Path, out: str | Path | None = None) -> Path:
     """Write the agents' tracks per flight as a GeoJSON FeatureCollection (lon/lat WGS84); default
     `out`: CASE/postProcessing/trajectories.geojson. Returns the path written."""
-    c = _geographic_case(case_path)
+    c = geographic_case(case_path)
     out = Path(out) if out is not None else c.layout.trajectories
-    a = _read_agents(c.layout.agents)
+    a = read_agents(c.layout.agents)
     proj = domain_from_settings(c.settings, c.layout.constant).projection
     lon, lat = proj.to_lonlat(a["x"], a["y"])
     epoch = c.epoch
@@ -116,12 +121,12 @@ def write_trajectories_geojson(case_path: str | Path, out: str | Path | None = N
             "type": "Feature",
             "geometry": {"type": "LineString", "coordinates": coords},
             "properties": {"agent": int(ag), "flight": int(fl), "start": float(t[0]), "end": float(t[-1]),
-                           "start_time": _time_text(float(t[0]), epoch), "end_time": _time_text(float(t[-1]), epoch),
+                           "start_time": clock_text(float(t[0]), epoch), "end_time": clock_text(float(t[-1]), epoch),
                            "loss_time": iso(epoch) if epoch is not None else None,
                            "times": [float(v) for v in t]},
         })
     doc = {"type": "FeatureCollection", "name": f"{c.settings['name']} agent trajectories", "features": features}
-    return _atomic_write(out, lambda p: p.write_text(json.dumps(doc, separators=(",", ":"))))
+    return atomic_write(out, lambda p: p.write_text(json.dumps(doc, separators=(",", ":"))))
 
 
 def lonlat_grid(bbox: tuple[float, float, float, float], spacing: float) -> tuple[np.ndarray, np.ndarray]:
@@ -164,7 +169,7 @@ def write_m_netcdf(case_path: str | Path, out: str | Path | None = None, spacing
     import xarray as xr
     from pyproj import CRS
 
-    c = _geographic_case(case_path)
+    c = geographic_case(case_path)
     out = Path(out) if out is not None else c.layout.m_netcdf
     s = c.settings
     mesh = c.mesh
@@ -246,4 +251,4 @@ def write_m_netcdf(case_path: str | Path, out: str | Path | None = None, spacing
     enc = {"m": {"_FillValue": np.nan, "zlib": True, "complevel": 4, "shuffle": True}, "cell_area": {"_FillValue": None}, "remaining": {"_FillValue": None},
            "time": {"_FillValue": None, "dtype": "float64"}, "lat": {"_FillValue": None},
            "lon": {"_FillValue": None}}
-    return _atomic_write(out, lambda p: ds.to_netcdf(p, format="NETCDF4", encoding=enc))
+    return atomic_write(out, lambda p: ds.to_netcdf(p, format="NETCDF4", encoding=enc))

@@ -27,7 +27,7 @@ from xml.sax.saxutils import escape
 
 import numpy as np
 
-from ergosearch.case.exports import _atomic_write, _geographic_case, _read_agents, _time_text, flights_of
+from ergosearch.case.exports import atomic_write, clock_text, flights_of, geographic_case, read_agents
 from ergosearch.case.rules import domain_from_settings
 from ergosearch.domain.epoch import iso
 
@@ -59,7 +59,7 @@ class FlightPlan:
         return f"agent{self.agent}-flight{self.flight}"
 
     def when(self, k: int) -> str | None:
-        return _time_text(float(self.t[k]), self.epoch)
+        return clock_text(float(self.t[k]), self.epoch)
 
 
 def thin(xy: np.ndarray, eps: float) -> np.ndarray:
@@ -95,9 +95,9 @@ def flight_plans(case_path: str | Path, eps: float = DEFAULT_EPS) -> list[Flight
     """The flight plans of a run, from postProcessing/agents.csv."""
     if not (math.isfinite(eps) and eps > 0):
         raise ValueError(f"the waypoint tolerance must be a number of metres > 0, got {eps:g}")
-    c = _geographic_case(case_path)
+    c = geographic_case(case_path)
     s = c.settings
-    a = _read_agents(c.layout.agents)
+    a = read_agents(c.layout.agents)
     proj = domain_from_settings(s, c.layout.constant).projection
     v, r, dt = float(s["agents"]["speed"]), float(s["agents"]["min_turn_radius"]), float(s["control"]["dt"])
     omega = np.abs(a["omega"]) if "omega" in a else np.full(len(a["time"]), v / r)
@@ -194,15 +194,15 @@ def _gpx(plans: list[FlightPlan], title: str) -> str:
 
 def write_flight_plans(case_path: str | Path, out: str | Path | None = None, eps: float = DEFAULT_EPS) -> list[Path]:
     """Write the flight plans of a run into `out` (default CASE/postProcessing/plans); returns the paths."""
-    c = _geographic_case(case_path)
+    c = geographic_case(case_path)
     plans = flight_plans(case_path, eps)
     folder = Path(out) if out is not None else c.layout.post / "plans"
     title = f"{c.settings['name']}: flights" + (f" (loss of the targets {iso(c.epoch)})" if c.epoch is not None else "")
     written = []
     for p in plans:
-        written.append(_atomic_write(folder / f"{p.name}.plan",
+        written.append(atomic_write(folder / f"{p.name}.plan",
                                      lambda f, p=p: f.write_text(json.dumps(_qgc_plan(p), indent=1))))
-        written.append(_atomic_write(folder / f"{p.name}.waypoints", lambda f, p=p: f.write_text(_waypoints(p))))
-    written.append(_atomic_write(folder / "flights.kml", lambda f: f.write_text(_kml(plans, title))))
-    written.append(_atomic_write(folder / "flights.gpx", lambda f: f.write_text(_gpx(plans, title))))
+        written.append(atomic_write(folder / f"{p.name}.waypoints", lambda f, p=p: f.write_text(_waypoints(p))))
+    written.append(atomic_write(folder / "flights.kml", lambda f: f.write_text(_kml(plans, title))))
+    written.append(atomic_write(folder / "flights.gpx", lambda f: f.write_text(_gpx(plans, title))))
     return written

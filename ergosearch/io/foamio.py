@@ -125,7 +125,9 @@ def read_field(path: str | Path, n_cells: int, components: int = 1,
         raise CaseFileError(f"{path}: file is missing")
     raw = _read_bytes(path)
     _refuse_directives(path, raw)
-    _check_ascii_entries(path, raw)
+    parts = _ascii_parts(raw)
+    if parts is not None:
+        _check_ascii_entries(path, *parts)
     try:
         f = FoamFieldFile(path)
         raw = f.internal_field
@@ -170,10 +172,12 @@ def read_list(path: str | Path) -> Any:
     path = Path(path)
     if not path.is_file():
         raise CaseFileError(f"{path}: file is missing")
-    _check_list_length(path)
     raw = _read_bytes(path)
     _refuse_directives(path, raw)
-    _check_ascii_entries(path, raw)
+    parts = _ascii_parts(raw)
+    if parts is not None:
+        _check_list_length(path, *parts)
+        _check_ascii_entries(path, *parts)
     try:
         data = FoamFile(path)[None]
     except Exception as exc:
@@ -222,16 +226,22 @@ _LIST_START = re.compile(rb"\A\s*(\d+)\s*\(")
 _BRACKETS = np.frombuffer(b"({)}", dtype=np.uint8)  # opening ones first
 
 
-def _check_list_length(path: Path) -> None:
+def _ascii_parts(raw: bytes) -> tuple[bytes, bytes] | None:
+    """(header, body without // comments) of an ASCII OpenFOAM file; None for a binary one or one
+    without a header block. Split once per read, for every check."""
+    head_end = raw.find(b"}")
+    if head_end < 0 or re.search(rb"format\s+binary", raw[:head_end]):
+        return None
+    return raw[:head_end], re.sub(rb"//[^\n]*", b"", raw[head_end + 1:])
+
+
+def _check_list_length(path: Path, head: bytes, body: bytes) -> None:
     """Compare an ASCII list's declared length with a quick count of its entries.
 
     foamlib's parser falls back to a search that is super-linear in the list length when the two
     disagree (34 s for 1640 labels), so a truncated or hand-edited file is refused here first."""
-    raw = path.read_bytes()
-    head_end = raw.find(b"}")
-    if b"FoamFile" not in raw[:head_end] or re.search(rb"format\s+binary", raw[:head_end]):
+    if b"FoamFile" not in head:
         return
-    body = re.sub(rb"//[^\n]*", b"", raw[head_end + 1:])
     m = _LIST_START.match(body)
     if not m:
         return
@@ -273,15 +283,10 @@ def _refuse_directives(path: Path, raw: bytes) -> None:
                             "macro) is not supported by ergosearch; write the values into the file itself")
 
 
-def _check_ascii_entries(path: Path, raw: bytes, kind: bytes | None = None) -> None:
+def _check_ascii_entries(path: Path, head: bytes, body: bytes) -> None:
     """Check an ASCII list's entries with numpy before any parser sees them: numbers only, and
     `(x y z)` groups of the right width for vectors, as many as declared. A bad token makes
     foamlib's parser backtrack for minutes; here it is one message naming the entry."""
-    head_end = raw.find(b"}")
-    head = raw[:head_end]
-    if head_end < 0 or re.search(rb"format\s+binary", head):
-        return
-    body = re.sub(rb"//[^\n]*", b"", raw[head_end + 1:])
     m = _FIELD_LIST.search(body)
     if m is not None:
         kind, n, start, what = m.group(1), int(m.group(2)), m.end(), "internalField entry"
@@ -336,12 +341,14 @@ def read_faces(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     path = Path(path)
     if not path.is_file():
         raise CaseFileError(f"{path}: file is missing")
-    _check_list_length(path)
-    raw = path.read_bytes()
+    raw = _read_bytes(path)
     head_end = raw.find(b"}")
-    body = re.sub(rb"//[^\n]*", b"", raw[head_end + 1:])
+    parts = _ascii_parts(raw)
+    if parts is not None:
+        _check_list_length(path, *parts)
+    body = parts[1] if parts is not None else b""
     start = _LIST_START.match(body)
-    if head_end > 0 and not re.search(rb"format\s+binary", raw[:head_end]) and start:
+    if head_end > 0 and parts is not None and start:
         inner = body[start.end():body.rfind(b")")]
         try:
             tokens = np.array(inner.replace(b"(", b" ").replace(b")", b" ").split(), dtype=np.int64)

@@ -20,6 +20,7 @@ from matplotlib.patches import PathPatch  # noqa: E402
 from matplotlib.path import Path as MplPath  # noqa: E402
 from matplotlib.font_manager import FontProperties  # noqa: E402
 from matplotlib.ticker import FuncFormatter, MaxNLocator  # noqa: E402
+from ergosearch.case.exports import clock_text  # noqa: E402
 from ergosearch.case.rules import run_diffusion  # noqa: E402
 from ergosearch.report.run import COMPONENTS  # noqa: E402
 
@@ -73,11 +74,8 @@ def _fmt_time(t: float) -> str:
 
 def clock(run: Run, t: float) -> str | None:
     """The UTC clock time of t s after the loss ('2026-07-14 05:30 UTC'), or None without a loss time."""
-    e = run.case.epoch
-    if e is None:
-        return None
-    when = np.datetime64(e, "s") + np.timedelta64(int(round(t)), "s")
-    return str(when).replace("T", " ")[:16] + " UTC"
+    text = clock_text(t, run.case.epoch)
+    return None if text is None else text[:16].replace("T", " ") + " UTC"
 
 
 def _graticule(ax, run: Run, x0: float, y0: float, x1: float, y1: float) -> None:

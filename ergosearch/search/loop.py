@@ -19,6 +19,7 @@ from __future__ import annotations
 import time as _time
 import zipfile
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Callable
 
@@ -169,12 +170,10 @@ class Search:
         c = st.meta["circles"]
         self.avoid.restore(np.array(c["centres"], dtype=float).reshape(-1, 2), np.array(c["sides"], dtype=float))
 
-    @property
+    @cached_property
     def pinned(self) -> dict:
         """The set-up this run's numbers depend on (`setup.pinned_setup`), kept in every state."""
-        if not hasattr(self, "_pinned"):
-            self._pinned = pinned_setup(self.s, self.D, self.case.inputs_digest)
-        return self._pinned
+        return pinned_setup(self.s, self.D, self.case.inputs_digest)
 
     def _resume_point(self) -> tuple[float | None, list[str]]:
         """Restore the latest written state that reads back whole, with every metrics row before it,
