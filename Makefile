@@ -9,7 +9,7 @@ OPENFOAM_BASHRC := /usr/share/openfoam/etc/bashrc
 DEMO   ?= cases/demo
 PYTEST_ARGS ?=
 
-.PHONY: all install demo test test-all bench sweep scenarios openfoam docs cavity-flow clean
+.PHONY: all install demo test test-all bench sweep scenarios openfoam browser map-picture docs cavity-flow clean
 
 all: demo
 
@@ -37,8 +37,17 @@ openfoam:
 	fi
 	@test -f $(OPENFOAM_BASHRC) || { echo "openfoam is not installed and could not be installed"; exit 1; }
 
-## test: install, install OpenFOAM, run the whole test suite (under 20 minutes on 2 cores)
-test: $(STAMP) openfoam
+## browser: Debian's Chromium, the real browser the test of `report --html` opens the page in (Playwright)
+CHROMIUM ?= /usr/bin/chromium
+browser:
+	@if [ ! -x $(CHROMIUM) ]; then \
+		echo "installing Debian package chromium (needs root and apt-get)"; \
+		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; \
+	fi
+	@test -x $(CHROMIUM) || { echo "chromium is not installed and could not be installed"; exit 1; }
+
+## test: install, install OpenFOAM and Chromium, run the whole test suite (under 20 minutes on 2 cores)
+test: $(STAMP) openfoam browser
 	$(PY) -m pytest -q $(PYTEST_ARGS)
 
 ## bench: speed benchmarks, side by side with the baselines; JSON in bench/results/
@@ -65,6 +74,10 @@ scenarios: $(STAMP)
 ## cavity-flow: the paper's cavity flow by real OpenFOAM (simpleFoam k-omega SST, ~15 min), into templates/cavity/
 cavity-flow: $(STAMP) openfoam
 	$(PY) templates/cavity/simplefoam_flow.py
+
+## map-picture: the picture of `report --html` in README.md (the Unije template run, its page in Chromium)
+map-picture: $(STAMP) browser
+	$(PY) docs/map_picture.py
 
 ## docs: regenerate the key table of docs/case-format.md from the set-up schema
 docs: $(STAMP)

@@ -113,6 +113,13 @@ def init(
     console.print(table)
 
 
+def _leeway_note(drift) -> str:
+    if drift.obj is None:
+        return ""
+    return (f"; leeway {drift.obj.key} ({drift.obj.description.lstrip('>')}), mean wind {drift.mean_wind:.3g} m/s, "
+            f"its spread adds D = {drift.D:.4g} m^2/s, {len(drift.times)} drift snapshot(s)")
+
+
 def _area(a: float) -> str:
     return f"{a / 1e6:.3f} km^2" if a > 1e5 else f"{a:.4g} m^2"
 
@@ -139,7 +146,8 @@ def run(
         search = Search(c, s)
         console.print(f"case {case}: {c.mesh.n_cells:,} cells, {len(flux)} flow snapshot(s), D = {search.D:g} m^2/s"
                       f"{'' if search.D == c.D else f' (set for this run; the case has {c.D:g})'}, "
-                      f"method {s['control']['method']}; fluxes: {rep}; targets: {search.targets_note}", markup=False)
+                      f"method {s['control']['method']}; fluxes: {rep}; targets: {search.targets_note}"
+                      f"{_leeway_note(search.drift)}", markup=False)
     columns = (TextColumn("[progress.description]{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
                TimeElapsedColumn(), TimeRemainingColumn())
     with _bad_input(case):
@@ -178,6 +186,12 @@ def report(
                                                           "is on PATH)."),
     out: Optional[Path] = typer.Option(None, "--out", help="Several cases: the overlay PNG to write "
                                                            "(default: CASE_A/report/overlay.png)."),
+    html: bool = typer.Option(False, "--html", help="Also one self-contained web page of the run "
+                                                    "(CASE/report/map.html: land, m over time with a slider, "
+                                                    "flights, targets, base, eta/kappa; opens with no network)."),
+    tiles: Optional[str] = typer.Option(None, "--tiles", help="--html: an XYZ tile URL for a background map "
+                                                              "(e.g. https://tile.openstreetmap.org/{z}/{x}/{y}.png); "
+                                                              "the page then needs the network for it."),
 ) -> None:
     """Figures and tables of a finished or running case, into CASE/report/: the domain at a time
     (potential, coast, flow, agents, targets, base), eta and kappa over time, the time per step,
@@ -189,14 +203,18 @@ def report(
 
     with _bad_input(", ".join(map(str, cases))):
         if len(cases) > 1:
-            if animate:
-                raise ValueError("--animate draws one case: give a single case folder")
+            if animate or html:
+                raise ValueError("--animate and --html draw one case: give a single case folder")
             rep = overlay(cases, out, time)
         else:
             if out is not None:
                 raise ValueError("--out is for several cases (the overlay figure); one case writes into CASE/report/")
             one = Run(cases[0])
             one.select_time(time)  # bad input fails here, before any progress display
+            if html:
+                from ergosearch.case.exports import geographic_case
+
+                geographic_case(cases[0])  # a page on a map needs a position on Earth
             with Progress(TextColumn("[progress.description]{task.description}"), BarColumn(),
                           TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(),
                           console=console, transient=True) as progress:
@@ -206,6 +224,11 @@ def report(
                     progress.update(task, description=f"report {cases[0]}: {what}", completed=done, total=total)
 
                 rep = make_report(one, time, animate, progress=say)
+                if html:
+                    from ergosearch.report.html import write_html
+
+                    page = write_html(cases[0], tiles=tiles, progress=say)
+                    rep.files.append(page)
     if len(cases) > 1:
         table = Table(title="overlay")
         for col in ("case", "method", "time (s)", "eta", "kappa", "detected", "outflow", "eta - kappa"):
@@ -293,6 +316,24 @@ def _print_sweep(result, console: Console) -> None:
         if r["T"] == T:
             table.add_row(f"{r['lambda']:g}", r["method"], str(r["seed"]), f"{r['kappa']:.4f}", f"{r['eta']:.4f}",
                           f"{r['eta'] - r['kappa']:+.4f}", f"{r['outflow']:.4f}", f"{r['wall_seconds']:.1f}")
+    console.print(table)
+
+
+@app.command("leeway")
+def leeway(
+    find: Optional[str] = typer.Argument(None, help="Show only the classes whose name or description holds this."),
+) -> None:
+    """The Leeway object classes (leeway.object): downwind and crosswind slopes (% of the 10 m wind), offsets and
+    standard errors (cm/s), from Allen & Plourde (1999) and Allen (2005) as OpenDrift tabulates them."""
+    from ergosearch.physics.leeway import leeway_classes
+
+    table = Table("key", "description", "downwind % / cm/s / sd", "right % / cm/s / sd", "left % / cm/s / sd")
+    for o in leeway_classes().values():
+        if find and find.lower() not in (o.key + " " + o.description).lower():
+            continue
+        table.add_row(o.key, o.description, f"{o.dw_slope:g} / {o.dw_offset:g} / {o.dw_std:g}",
+                      f"{o.cw_slope[0]:g} / {o.cw_offset[0]:g} / {o.cw_std[0]:g}",
+                      f"{o.cw_slope[1]:g} / {o.cw_offset[1]:g} / {o.cw_std[1]:g}")
     console.print(table)
 
 

@@ -120,3 +120,27 @@ def opendrift_trajectories(path: Path, lon0, lat0, velocity_deg_per_h=(0.002, -0
            "time": {"units": "seconds since 1970-01-01 00:00:00", "dtype": "float64"}}
     ds.to_netcdf(path, encoding=enc)
     return path
+
+
+def era5_wind(path: Path, east, north, hours=range(0, 13, 3), t0=T0) -> Path:
+    """u10/v10 (valid_time, latitude, longitude) as the Copernicus Climate Data Store writes ERA5 single
+    levels (0.25 deg grid, latitude descending, units m s**-1, no standard_name); east/north: numbers or
+    functions (t_hours, LON, LAT) -> m/s."""
+    lon = np.arange(14.0, 14.76, 0.25)
+    lat = np.arange(45.0, 44.24, -0.25)
+    hours = np.asarray(list(hours), dtype=float)
+    times = t0 + (hours * 3600e9).astype("timedelta64[ns]")
+    LON, LAT = np.meshgrid(lon, lat)
+    u = np.stack([np.broadcast_to(east(h, LON, LAT) if callable(east) else float(east), LON.shape) for h in hours])
+    v = np.stack([np.broadcast_to(north(h, LON, LAT) if callable(north) else float(north), LON.shape) for h in hours])
+    ds = xr.Dataset(
+        {"u10": (("valid_time", "latitude", "longitude"), u.astype(np.float32),
+                 {"units": "m s**-1", "long_name": "10 metre U wind component", "GRIB_shortName": "10u"}),
+         "v10": (("valid_time", "latitude", "longitude"), v.astype(np.float32),
+                 {"units": "m s**-1", "long_name": "10 metre V wind component", "GRIB_shortName": "10v"})},
+        coords={"valid_time": ("valid_time", times, {"standard_name": "time", "long_name": "time"}),
+                "latitude": ("latitude", lat, {"units": "degrees_north", "standard_name": "latitude"}),
+                "longitude": ("longitude", lon, {"units": "degrees_east", "standard_name": "longitude"})},
+        attrs={"Conventions": "CF-1.7", "institution": "European Centre for Medium-Range Weather Forecasts"})
+    ds.to_netcdf(path, encoding={"valid_time": {"units": "seconds since 1970-01-01", "dtype": "int64"}})
+    return path

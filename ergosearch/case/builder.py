@@ -17,7 +17,7 @@ import numpy as np
 
 from ergosearch.case import settings as settings_mod
 from ergosearch.case.settings import SettingsError
-from ergosearch.case.drift import loss_epoch, particles_in_water, target_bandwidth, target_epoch
+from ergosearch.case.drift import IN_WATER, drift_start, loss_epoch, target_bandwidth, target_epoch
 from ergosearch.case.folder import Case
 from ergosearch.case.foamfiles import DIM_M, DIM_U, boundary_m, boundary_u, write_system, write_transport
 from ergosearch.case.lock import CaseLock
@@ -148,6 +148,10 @@ def _build(s: dict, tdir: Path, root: Path, dest: Path, say: Callable[[str], Non
     flow_src = _copy_input(s, "flow", "file", tdir, root) if s["flow"]["kind"] == "netcdf" else None
     track_src = _copy_input(s, "targets", "file", tdir, root) if s["targets"]["source"] == "opendrift" else None
     grid = read_currents(flow_src) if flow_src is not None else None
+    if s["leeway"]["wind_file"] is not None:  # read now: a bad wind file is refused at init, not at run time
+        wind = read_currents(_copy_input(s, "leeway", "wind_file", tdir, root), quantity="wind")
+        notes.append(("wind", f"{wind.path.name}: {wind.names[0]}/{wind.names[1]}, {len(wind.east)} time(s), "
+                              f"{len(wind.lon)} x {len(wind.lat)} lon/lat nodes"))
     epoch = loss_epoch(s, track_src, grid)
     if epoch is not None:
         notes.append(("loss of the targets (t = 0)", iso(epoch)))
@@ -200,13 +204,15 @@ def _build(s: dict, tdir: Path, root: Path, dest: Path, say: Callable[[str], Non
     cell_xy = fvm.cell_centres[:, :2]
     if track_src is not None:
         when = target_epoch(s, epoch)
-        xy, p, n_land, n_out = particles_in_water(track_src, when, domain)
+        start = drift_start(track_src, when, domain)
+        xy = start.water
         h = target_bandwidth(s, xy, fvm)
-        m0 = kde_density(xy, cell_xy, fvm.cell_areas, h, where=str(track_src))
-        notes.append(("targets", f"{len(xy)} of {p.n_total} particles of {track_src.name} at {iso(when)} "
-                                 f"(t = {seconds_since(when, epoch):g} s); dropped: {p.n_inactive} inactive, "
-                                 f"{n_land} on land, {n_out} outside the domain"))
-        notes.append(("m0", f"kernel density of the particles, bandwidth {h[0]:.4g} x {h[1]:.4g} m"))
+        # each seeded particle carries 1/N: m0 holds the water's share, the rest stays in the budget
+        m0 = start.share(IN_WATER) * kde_density(xy, cell_xy, fvm.cell_areas, h, where=str(track_src))
+        notes.append(("targets", f"{track_src.name} at {iso(when)} (t = {seconds_since(when, epoch):g} s): "
+                                 f"{start.summary()}"))
+        notes.append(("m0", f"kernel density of the particles in the water, bandwidth {h[0]:.4g} x {h[1]:.4g} m, "
+                            f"mass {start.share(IN_WATER):.4g} (their share of the probability)"))
     else:
         settings_mod.require_areas(s, "the template with --set")
         areas = areas_in_metres(s, domain.projection)

@@ -40,7 +40,7 @@ from ergosearch.case.output import read_csv
 from ergosearch.case.output import written_times
 
 __all__ = ["is_geographic", "geographic_case", "read_agents", "flights_of", "clock_text", "atomic_write",
-           "write_trajectories_geojson", "write_m_netcdf", "lonlat_grid"]
+           "trajectories", "write_trajectories_geojson", "write_m_netcdf", "lonlat_grid", "COORD_DECIMALS"]
 
 COORD_DECIMALS = 7  # GeoJSON lon/lat decimals: 1e-7 deg is about 1 cm
 _WGS84_A, _WGS84_F = 6378137.0, 1.0 / 298.257223563
@@ -104,11 +104,9 @@ def clock_text(t: float, epoch: np.datetime64 | None) -> str | None:
     return iso(np.datetime64(epoch, "ns") + np.timedelta64(int(round(t * 1e9)), "ns"))
 
 
-def write_trajectories_geojson(case_path: str | Path, out: str | Path | None = None) -> Path:
-    """Write the agents' tracks per flight as a GeoJSON FeatureCollection (lon/lat WGS84); default
-    `out`: CASE/postProcessing/trajectories.geojson. Returns the path written."""
-    c = geographic_case(case_path)
-    out = Path(out) if out is not None else c.layout.trajectories
+def trajectories(c: Case) -> dict:
+    """The agents' tracks of a geographic case per flight: a GeoJSON FeatureCollection (lon/lat WGS84)
+    of LineStrings with their agent, flight, times (s from the loss) and clock times."""
     a = read_agents(c.layout.agents)
     proj = domain_from_settings(c.settings, c.layout.constant).projection
     lon, lat = proj.to_lonlat(a["x"], a["y"])
@@ -125,7 +123,15 @@ def write_trajectories_geojson(case_path: str | Path, out: str | Path | None = N
                            "loss_time": iso(epoch) if epoch is not None else None,
                            "times": [float(v) for v in t]},
         })
-    doc = {"type": "FeatureCollection", "name": f"{c.settings['name']} agent trajectories", "features": features}
+    return {"type": "FeatureCollection", "name": f"{c.settings['name']} agent trajectories", "features": features}
+
+
+def write_trajectories_geojson(case_path: str | Path, out: str | Path | None = None) -> Path:
+    """Write the agents' tracks per flight as a GeoJSON FeatureCollection (lon/lat WGS84); default
+    `out`: CASE/postProcessing/trajectories.geojson. Returns the path written."""
+    c = geographic_case(case_path)
+    out = Path(out) if out is not None else c.layout.trajectories
+    doc = trajectories(c)
     return atomic_write(out, lambda p: p.write_text(json.dumps(doc, separators=(",", ":"))))
 
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from ergosearch.case import settings as settings_mod
-from ergosearch.case.drift import particles_in_water, target_epoch
+from ergosearch.case.drift import DriftStart, drift_start, target_epoch
 from ergosearch.case.layout import CaseLayout
 from ergosearch.case.rules import domain_from_settings
 from ergosearch.case.settings import SettingsError
@@ -76,10 +76,14 @@ class Case:
     @cached_property
     def inputs_digest(self) -> str:
         """A hash of the files a run's numbers come from besides its set-up: the polyMesh, the FEM
-        mesh, 0/m, constant/transportProperties and the flow sources (a resumed run checks it)."""
+        mesh, 0/m, constant/transportProperties, the flow sources and the wind file (a resumed run
+        checks it)."""
         lay = self.layout
         files = [lay.polymesh / n for n in ("points", "faces", "owner", "neighbour", "boundary")]
         files += [lay.fem, lay.m0, lay.transport_properties] + [p for _, p in self.flow_sources()]
+        wind = self.settings["leeway"]["wind_file"]
+        if wind is not None:
+            files.append(lay.constant / wind)
         try:
             return _digest(files)
         except OSError as exc:
@@ -114,37 +118,39 @@ class Case:
         return to_datetime64(lt) if lt is not None else None
 
     @cached_property
-    def particles(self) -> tuple[np.ndarray, float]:
-        """The OpenDrift particles in the water (K,2) m at the targets' time (targets.source opendrift)
-        and that time in s from the loss. m0 (0/m) is their density; the search's targets are drawn
-        from them (`target_positions`)."""
+    def drift(self) -> tuple[DriftStart, float]:
+        """Where the OpenDrift particles are at the targets' time (targets.source opendrift), and that
+        time in s from the loss. m0 (0/m) is the density of those in the water; the search's targets
+        are drawn from all of them (`target_positions`)."""
         s = self.settings
         if s["targets"]["source"] != "opendrift":
             raise SettingsError(f"{self.layout.setup}: targets.source is {s['targets']['source']}, not opendrift")
         path = self.layout.constant / s["targets"]["file"]
         epoch = self.epoch if self.epoch is not None else first_time(path)
         when = target_epoch(s, epoch)
-        xy, _, _, _ = particles_in_water(path, when, domain_from_settings(s, self.layout.constant))
-        return xy, float(seconds_since(when, epoch))
+        start = drift_start(path, when, domain_from_settings(s, self.layout.constant))
+        return start, float(seconds_since(when, epoch))
 
     @property
     def targets_time(self) -> float:
         """When m0 and the targets hold, s from the loss: 0 for target areas; for an OpenDrift file the
         time its particles are taken at (targets.time, else mission.delay: the search start)."""
-        return self.particles[1] if self.settings["targets"]["source"] == "opendrift" else 0.0
+        return self.drift[1] if self.settings["targets"]["source"] == "opendrift" else 0.0
 
-    def target_positions(self, n: int | None = None, rng: np.random.Generator | None = None) -> np.ndarray:
-        """Start positions (n,2) m of the simulated targets from the OpenDrift particles in the water at
-        `targets_time`: all of them when n is None; else n of them, drawn with `rng` (default seeded
-        by targets.seed) without replacement, or every particle and the rest with replacement when n
-        exceeds their number."""
-        xy = self.particles[0]
+    def target_positions(self, n: int | None = None, rng: np.random.Generator | None = None
+                         ) -> tuple[np.ndarray, np.ndarray]:
+        """Start positions (n,2) m of the simulated targets from the OpenDrift particles seeded at
+        `targets_time`, and where each is (n,) (case.drift.IN_WATER, OUTSIDE or ASHORE): all of them
+        when n is None; else n of them, drawn with `rng` (default seeded by targets.seed) without
+        replacement, or every particle and the rest with replacement when n exceeds their number."""
+        d = self.drift[0]
         if n is None:
-            return xy.copy()
+            return d.xy.copy(), d.place.copy()
         rng = rng if rng is not None else np.random.default_rng(int(self.settings["targets"]["seed"]))
-        if n <= len(xy):
-            return xy[rng.choice(len(xy), size=n, replace=False)]
-        return np.vstack([xy, xy[rng.choice(len(xy), size=n - len(xy), replace=True)]])
+        k = len(d.xy)
+        pick = (rng.choice(k, size=n, replace=False) if n <= k
+                else np.concatenate([np.arange(k), rng.choice(k, size=n - k, replace=True)]))
+        return d.xy[pick], d.place[pick]
 
     def flow_sources(self) -> list[tuple[float, Path]]:
         """(time, U file) of the flow: the snapshots of constant/flow, or 0/U alone."""

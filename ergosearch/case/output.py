@@ -28,7 +28,7 @@ from ergosearch.mesh.fvmesh import FvMesh
 __all__ = ["METRICS", "AGENTS", "TIMING", "CsvLog", "TimeState", "write_time", "write_start", "written_times",
            "latest_time", "covered_until", "read_csv", "last_time", "read_time", "read_start", "clear_after", "write_targets"]
 
-METRICS = ["time", "eta", "kappa", "detected", "outflow", "remaining", "targets_out", "flying"]
+METRICS = ["time", "eta", "kappa", "detected", "outflow", "stranded", "remaining", "targets_out", "flying"]
 AGENTS = ["time", "agent", "x", "y", "theta", "omega", "flight"]
 TIMING = ["time", "potential", "avoidance", "sensing", "transport", "targets", "total"]
 

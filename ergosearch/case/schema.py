@@ -81,6 +81,20 @@ SCHEMA: dict[str, Any] = {
         "snapshot_interval": _num("channel: time between flow snapshots.", 1800.0, "s", min=0, open_min=True),
         "scale": _num("Run-time multiplier of the case's flow (lambda sweeps scale w by it).", 1.0, "", min=0),
     },
+    "leeway": {
+        "object": Key("str", None, "Leeway object class (the Leeway table of Allen & Plourde 1999 / Allen 2005, as "
+                      "OpenDrift tabulates it: PIW-1 person in the water, LIFE-RAFT-DB-10 life raft, ...; "
+                      "`ergosearch leeway` lists them): the targets drift with the current plus their own leeway "
+                      "in the wind, m with the current plus the ensemble's mean leeway, and the coefficients' "
+                      "spread adds to D. null: the current alone (the paper).", nullable=True),
+        "wind": Key("point", None, "A steady 10 m wind [east, north] (the velocity it blows toward; case frame x, y "
+                    "for a rectangle domain).", "m/s", nullable=True),
+        "wind_file": Key("str", None, "Instead of wind: a CF-netCDF file of the 10 m wind (eastward_wind / "
+                         "northward_wind, or ERA5's u10 / v10, on a lon/lat grid, with or without time); init "
+                         "copies it into constant/.", nullable=True),
+        "jibe_probability": _num("Probability per hour that an object changes the side of the wind it drifts to.",
+                                 0.04, "1/h", min=0, max=0.999),
+    },
     "transport": {
         "D": _num("Diffusion of m (drift uncertainty). init writes it to constant/transportProperties as DT, which "
                   "a run reads; `run --set transport.D=...` overrides it for that run (0: no compensation). "

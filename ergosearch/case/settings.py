@@ -20,6 +20,7 @@ import yaml
 from ergosearch.case.schema import SCHEMA, Items, Key
 from ergosearch.domain.epoch import parse_iso
 from ergosearch.domain.units import to_si
+from ergosearch.physics.leeway import leeway_class
 
 __all__ = ["SettingsError", "Key", "Items", "SCHEMA", "load", "validate", "apply_overrides", "dump", "keys_table"]
 
@@ -215,6 +216,18 @@ def _cross_check(s: dict, source: str, folder: Path | None = None) -> None:
     if f["kind"] == "netcdf" and not f["file"]:
         raise SettingsError(f"{source}: flow.file: flow.kind netcdf needs the path of a CF-netCDF current file")
     tg = s["targets"]
+    lw = s["leeway"]
+    if lw["object"] is not None:
+        try:
+            leeway_class(lw["object"])
+        except ValueError as exc:
+            raise SettingsError(f"{source}: leeway.object: {exc}") from None
+        if (lw["wind"] is None) == (lw["wind_file"] is None):
+            raise SettingsError(f"{source}: leeway: a leeway object needs a wind: leeway.wind [east, north] m/s or "
+                                "leeway.wind_file (one of them)")
+        if lw["wind_file"] is not None and s["domain"]["kind"] != "geojson":
+            raise SettingsError(f"{source}: leeway.wind_file: a wind file on a lon/lat grid needs a geographic "
+                                "domain (domain.kind geojson); use leeway.wind for a rectangle")
     if tg["source"] == "opendrift" and not tg["file"]:
         raise SettingsError(f"{source}: targets.file: targets.source opendrift needs the path of an OpenDrift "
                             "trajectory file")

@@ -39,7 +39,8 @@ from ergosearch.domain.epoch import iso
 from ergosearch.io.foamio import CaseFileError
 from ergosearch.io.netcdf import open_netcdf
 
-__all__ = ["CurrentGrid", "read_currents", "sample_grid", "EAST_NAMES", "NORTH_NAMES", "PAIR_NAMES", "TIME_TOL"]
+__all__ = ["CurrentGrid", "read_currents", "sample_grid", "EAST_NAMES", "NORTH_NAMES", "PAIR_NAMES", "TIME_TOL",
+           "QUANTITIES"]
 
 EAST_NAMES = ("eastward_sea_water_velocity", "surface_eastward_sea_water_velocity")
 NORTH_NAMES = ("northward_sea_water_velocity", "surface_northward_sea_water_velocity")
@@ -48,6 +49,9 @@ _MPS = {"m s-1", "m/s", "m.s-1", "m s^-1", "meter second-1", "meters second-1", 
         "metres second-1", "meter/second", "meters/second", "m sec-1", "ms-1", "m s**-1"}
 _CMPS = {"cm s-1", "cm/s", "cm.s-1", "cm s^-1", "centimeter second-1", "centimeters second-1", "cm s**-1"}
 TIME_TOL = 1e-6  # s
+# what a file of each quantity holds: (east standard names, north standard names, variable name pairs)
+QUANTITIES = {"current": (EAST_NAMES, NORTH_NAMES, PAIR_NAMES),
+              "wind": (("eastward_wind",), ("northward_wind",), (("u10", "v10"), ("eastward_wind", "northward_wind")))}
 
 
 @dataclass
@@ -95,18 +99,19 @@ def _is_depth(name: str, c) -> bool:
             or _attr(c, "positive").lower() in ("up", "down"))
 
 
-def _find_pair(ds, path: Path) -> tuple[str, str]:
+def _find_pair(ds, path: Path, quantity: str = "current") -> tuple[str, str]:
+    east_names, north_names, pairs = QUANTITIES[quantity]
     by_sn = {_attr(ds[v], "standard_name"): v for v in ds.data_vars}
-    for e, n in zip(EAST_NAMES, NORTH_NAMES):
+    for e, n in zip(east_names, north_names):
         if e in by_sn and n in by_sn:
             return by_sn[e], by_sn[n]
-    for e, n in PAIR_NAMES:
+    for e, n in pairs:
         if e in ds.data_vars and n in ds.data_vars:
             return e, n
-    looked = " / ".join(f"{e} + {n}" for e, n in zip(EAST_NAMES, NORTH_NAMES))
+    looked = " / ".join(f"{e} + {n}" for e, n in zip(east_names, north_names))
     have = ", ".join(f"{v} ({_attr(ds[v], 'standard_name') or 'no standard_name'})" for v in ds.data_vars) or "none"
-    raise CaseFileError(f"{path}: no recognisable current variables: looked for standard_name {looked}, or "
-                        f"variables {' + '.join(PAIR_NAMES[0])}; the file has: {have}")
+    raise CaseFileError(f"{path}: no recognisable {quantity} variables: looked for standard_name {looked}, or "
+                        f"variables {' + '.join(pairs[0])}; the file has: {have}")
 
 
 def _dim_coord(ds, dim: str):
@@ -142,18 +147,19 @@ def _decode_times(c, path: Path) -> np.ndarray:
                         "'seconds since 2026-07-14 00:00:00'")
 
 
-def read_currents(path: str | Path) -> CurrentGrid:
-    """Read a CF-netCDF current file into a CurrentGrid (see the module doc for what is recognised)."""
+def read_currents(path: str | Path, quantity: str = "current") -> CurrentGrid:
+    """Read a CF-netCDF current file into a CurrentGrid (see the module doc for what is recognised);
+    quantity 'wind': a 10 m wind file the same way (eastward_wind / northward_wind, or u10 / v10)."""
     path = Path(path)
     ds = _open(path)
     try:
-        return _read(ds, path)
+        return _read(ds, path, quantity)
     finally:
         ds.close()
 
 
-def _read(ds, path: Path) -> CurrentGrid:
-    ename, nname = _find_pair(ds, path)
+def _read(ds, path: Path, quantity: str = "current") -> CurrentGrid:
+    ename, nname = _find_pair(ds, path, quantity)
     ve, vn = ds[ename], ds[nname]
     if ve.dims != vn.dims:
         raise CaseFileError(f"{path}: {ename} has dimensions {ve.dims} but {nname} has {vn.dims}")

@@ -8,9 +8,11 @@ element is not yet seeded or already deactivated. xarray decodes the CF time axi
 
 - `read_particles(path, when)`: the particles active at a date-time: the positions at that
   output time, or linearly interpolated between the two output times around it. A particle
-  counts only where it has a position and is active at the output times used.
-- `in_water(particles, domain)`: their positions in the case frame (m), without those on land
-  or outside the domain box, with the counts dropped.
+  counts as active only where it has a position and is active at the output times used; the
+  others that were seeded by then (stranded, or deactivated otherwise) are kept with their last
+  position, so that their probability stays in the budget instead of being renormalised away.
+- `place_particles(particles, domain)`: the positions of all seeded particles in the case frame (m) and
+  where each is: in the water, outside the domain box, or ashore (on land, stranded).
 - `kde_density(xy, cells, areas, bandwidth)`: m0 on the cells, a Gaussian kernel density
   estimate of the particles (product kernel, bandwidth per axis, truncated at 4 bandwidths),
   evaluated at the cell centres, restricted to the water cells and normalised to
@@ -33,8 +35,8 @@ from ergosearch.io.foamio import CaseFileError
 from ergosearch.io.netcdf import open_netcdf
 from ergosearch.domain.geometry import Domain
 
-__all__ = ["DriftParticles", "read_particles", "first_time", "in_water", "kde_density", "silverman_bandwidth",
-           "KERNEL_CUTOFF"]
+__all__ = ["DriftParticles", "read_particles", "first_time", "place_particles", "kde_density", "silverman_bandwidth",
+           "KERNEL_CUTOFF", "IN_WATER", "OUTSIDE", "ASHORE"]
 
 KERNEL_CUTOFF = 4.0  # the kernel is truncated at this many bandwidths
 _TIME_TOL = 1e-3     # s: a requested time this close to an output time takes that time's positions
@@ -43,7 +45,10 @@ _TIME_TOL = 1e-3     # s: a requested time this close to an output time takes th
 @dataclass
 class DriftParticles:
     """Active particles at `time`: lon, lat (P,) deg; n_total trajectories in the file, n_inactive
-    of them without an active position at that time."""
+    of them without an active position at that time. Of those, the ones seeded by then: gone_lon,
+    gone_lat (G,) deg, their last position, and gone_stranded (G,) bool, True where the file's
+    status says 'stranded' (else deactivated otherwise: missing data, ...). n_unseeded: not seeded
+    yet at `time` (no position at or before it)."""
 
     path: Path
     lon: np.ndarray
@@ -51,6 +56,15 @@ class DriftParticles:
     time: np.datetime64
     n_total: int
     n_inactive: int
+    gone_lon: np.ndarray
+    gone_lat: np.ndarray
+    gone_stranded: np.ndarray
+    n_unseeded: int
+
+    @property
+    def n_seeded(self) -> int:
+        """Trajectories seeded by `time`: the ones whose probability the file describes then."""
+        return self.n_total - self.n_unseeded
 
 
 def _open(path: Path):
@@ -110,12 +124,12 @@ def first_time(path: str | Path) -> np.datetime64:
         ds.close()
 
 
-def _active_value(status) -> float:
+def _flag_value(status, meaning: str, default: float) -> float:
     meanings = str(status.attrs.get("flag_meanings", "")).split()
     values = np.atleast_1d(status.attrs.get("flag_values", []))
-    if "active" in meanings and len(values) == len(meanings):
-        return float(values[meanings.index("active")])
-    return 0.0
+    if meaning in meanings and len(values) == len(meanings):
+        return float(values[meanings.index(meaning)])
+    return default
 
 
 def read_particles(path: str | Path, when: np.datetime64) -> DriftParticles:
@@ -129,14 +143,18 @@ def read_particles(path: str | Path, when: np.datetime64) -> DriftParticles:
         lon = np.asarray(lon_v.transpose(pdim, tdim).values, dtype=float)
         lat = np.asarray(lat_v.transpose(pdim, tdim).values, dtype=float)
         status = ds["status"] if "status" in ds.variables and ds["status"].dims == lon_v.dims else None
-        active = np.isfinite(lon) & np.isfinite(lat) & (np.abs(lat) <= 90) & (np.abs(lon) <= 360)
+        placed = np.isfinite(lon) & np.isfinite(lat) & (np.abs(lat) <= 90) & (np.abs(lon) <= 360)
+        active = placed.copy()
+        stranded = np.zeros_like(placed)
         if status is not None:
             st = np.asarray(status.transpose(pdim, tdim).values, dtype=float)
-            active &= st == _active_value(status)
+            active &= st == _flag_value(status, "active", 0.0)
+            stranded = st == _flag_value(status, "stranded", np.nan)
     finally:
         ds.close()
     if len(times) > 1 and times[-1] < times[0]:  # a backtracking run (time steps < 0): read in time order
-        times, lon, lat, active = times[::-1], lon[:, ::-1], lat[:, ::-1], active[:, ::-1]
+        times, lon, lat = times[::-1], lon[:, ::-1], lat[:, ::-1]
+        placed, active, stranded = placed[:, ::-1], active[:, ::-1], stranded[:, ::-1]
     when = np.datetime64(when, "ns")
     t = seconds_since(times, when)  # output times relative to `when`, s
     if t[0] > _TIME_TOL or t[-1] < -_TIME_TOL:
@@ -146,22 +164,41 @@ def read_particles(path: str | Path, when: np.datetime64) -> DriftParticles:
     if abs(t[near]) <= _TIME_TOL:
         ok = active[:, near]
         plon, plat = lon[ok, near], lat[ok, near]
+        last = near  # the output times at or before `when`: 0..last
     else:
         k = int(np.searchsorted(t, 0.0))  # t[k-1] < 0 < t[k]
         w = -t[k - 1] / (t[k] - t[k - 1])
         ok = active[:, k - 1] & active[:, k]
         plon = (1 - w) * lon[ok, k - 1] + w * lon[ok, k]
         plat = (1 - w) * lat[ok, k - 1] + w * lat[ok, k]
-    return DriftParticles(path=path, lon=plon, lat=plat, time=when, n_total=len(lon), n_inactive=int(len(lon) - ok.sum()))
+        last = k - 1
+    # the others seeded by then: their last position at or before `when`, and whether they stranded
+    seen = placed[:, :last + 1]
+    seeded = seen.any(axis=1)
+    gone = np.flatnonzero(seeded & ~ok)
+    at = last - np.argmax(seen[gone, ::-1], axis=1)
+    glon, glat = lon[gone, at], lat[gone, at]
+    gstr = stranded[gone, :last + 1].any(axis=1)
+    return DriftParticles(path=path, lon=plon, lat=plat, time=when, n_total=len(lon), n_inactive=int(len(lon) - ok.sum()),
+                          gone_lon=glon, gone_lat=glat, gone_stranded=gstr, n_unseeded=int(np.count_nonzero(~seeded)))
 
 
-def in_water(p: DriftParticles, domain: Domain) -> tuple[np.ndarray, int, int]:
-    """Positions (K,2) m in the case frame of the particles in the water; and the numbers dropped
-    on land (inside the domain box) and outside the box."""
-    x, y = domain.projection.to_xy(p.lon, p.lat)
+IN_WATER, OUTSIDE, ASHORE = 0, 1, 2  # where a seeded particle is at the targets' time
+
+
+def place_particles(p: DriftParticles, domain: Domain) -> tuple[np.ndarray, np.ndarray]:
+    """Every particle seeded by `p.time` in the case frame: positions (N,2) m (the active ones where
+    they are, the others at their last position) and where each is (N,) int8: IN_WATER (active, in
+    the water polygon), OUTSIDE (outside the domain box) or ASHORE (active on land inside the box,
+    or stranded / deactivated inside it). Active particles come first, in the file's order."""
+    lon = np.concatenate([p.lon, p.gone_lon])
+    lat = np.concatenate([p.lat, p.gone_lat])
+    x, y = domain.projection.to_xy(lon, lat)
     inside = shapely.contains_xy(domain.outer, x, y)
     wet = inside & shapely.contains_xy(domain.water, x, y)
-    return np.column_stack([x[wet], y[wet]]), int(np.count_nonzero(inside & ~wet)), int(np.count_nonzero(~inside))
+    wet[len(p.lon):] = False  # a stranded or deactivated particle is not searched for, wherever it lies
+    place = np.where(wet, IN_WATER, np.where(inside, ASHORE, OUTSIDE)).astype(np.int8)
+    return np.column_stack([x, y]), place
 
 
 def silverman_bandwidth(xy: np.ndarray, floor: float) -> tuple[float, float]:

@@ -1,6 +1,6 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Where the probability goes: the mass budget of m (detected + outflow + remaining = initial) and
-the exact sensing sink on cell values."""
+"""Where the probability goes: the mass budget of m (detected + outflow + stranded + remaining =
+initial) and the exact sensing sink on cell values."""
 
 from __future__ import annotations
 
@@ -16,16 +16,21 @@ __all__ = ["MassBudget", "sense", "checked_field"]
 @dataclass
 class MassBudget:
     """Where the probability went (integrals of m dA, dimensionless): `detected` by sensing,
-    `outflow` through the open sea, `remaining` in the domain; their sum stays `initial`."""
+    `outflow` through the open sea, `stranded` on land, `remaining` in the domain; their sum stays
+    `initial`. `before`: the part of `outflow` + `stranded` already lost when the search starts (a
+    drift model's particles outside the domain or ashore then): it is in the budget, so that
+    shares are of all the probability, but it is not coverage."""
 
     initial: float
     detected: float = 0.0
     outflow: float = 0.0
     remaining: float = math.nan
+    stranded: float = 0.0
+    before: float = 0.0
 
     def __post_init__(self) -> None:
         if math.isnan(self.remaining):
-            self.remaining = self.initial
+            self.remaining = self.initial - self.outflow - self.stranded
 
     def add(self, detected: float = 0.0, outflow: float = 0.0, remaining: float | None = None) -> None:
         """Book a step: what sensing detected, what flowed out, and (if given) the new integral of m."""
@@ -36,18 +41,29 @@ class MassBudget:
 
     @property
     def error(self) -> float:
-        """|detected + outflow + remaining - initial|."""
-        return abs(self.detected + self.outflow + self.remaining - self.initial)
+        """|detected + outflow + stranded + remaining - initial|."""
+        return abs(self.detected + self.outflow + self.stranded + self.remaining - self.initial)
 
     @property
     def eta(self) -> float:
-        """Survey accomplishment as the paper defines it, 1 - integral of m (relative to `initial`)."""
-        return 1.0 - self.remaining / self.initial
+        """Survey accomplishment as the paper defines it, 1 - integral of m (relative to `initial`),
+        without what was lost before the search started: (detected + outflow since) / initial."""
+        return 1.0 - (self.remaining + self.before) / self.initial
 
     @property
     def success(self) -> float:
         """The probability of success: the detected part alone (relative to `initial`)."""
         return self.detected / self.initial
+
+    def state(self) -> dict:
+        """The budget as plain numbers (a run's state)."""
+        return {"initial": self.initial, "detected": self.detected, "outflow": self.outflow,
+                "stranded": self.stranded, "remaining": self.remaining, "before": self.before}
+
+    @classmethod
+    def from_state(cls, d: dict) -> MassBudget:
+        return cls(initial=d["initial"], detected=d["detected"], outflow=d["outflow"], remaining=d["remaining"],
+                   stranded=d.get("stranded", 0.0), before=d.get("before", 0.0))
 
 
 def sense(m: np.ndarray, gamma: np.ndarray, dt: float, areas: np.ndarray) -> tuple[np.ndarray, float]:

@@ -102,7 +102,10 @@ class Transport:
 
     def __init__(self, mesh: FvMesh, fluxes: np.ndarray, times: np.ndarray | None = None, D: float = 0.0,
                  substeps: int | None = None, kernel: str = "auto", threads: int | None = None,
-                 scheme: str = "linear"):
+                 scheme: str = "linear", divergent: bool = False):
+        # divergent: the fluxes may converge or diverge (a leeway in the wind piles objects up at a
+        # coast); the schemes are in flux form, so the mass budget still closes
+        self.divergent = bool(divergent)
         if not (np.isfinite(D) and D >= 0):
             raise ValueError(f"diffusion D must be finite and >= 0 m^2/s, got {D}")
         if substeps is not None and (int(substeps) != substeps or substeps < 1):
@@ -252,7 +255,7 @@ class Transport:
             if scale and np.abs(f[closed]).max(initial=0.0) > 1e-12 * scale:
                 raise ValueError(f"flux snapshot {k} is not zero on the wall and empty faces")
             imb = imbalance(mesh, f)
-            if imb > DIVERGENCE_TOLERANCE:
+            if imb > DIVERGENCE_TOLERANCE and not self.divergent:
                 raise ValueError(f"flux snapshot {k} is not divergence-free (largest cell imbalance {imb:.2e} of the "
                                  "largest face flux): project it with ergosearch.flow.project")
         of = open_faces(mesh)

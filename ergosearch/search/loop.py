@@ -26,6 +26,7 @@ from typing import Callable
 import numpy as np
 
 from ergosearch.case import settings as settings_mod
+from ergosearch.case.drift import ASHORE, OUTSIDE
 from ergosearch.case.exports import write_m_netcdf, write_trajectories_geojson
 from ergosearch.case.foamfiles import check_control_dict
 from ergosearch.case.folder import Case
@@ -44,6 +45,8 @@ from ergosearch.physics.sensing import point_exposure
 from ergosearch.search.agents import Swarm, advance, heading_rate, wrap
 from ergosearch.search.avoidance import Avoidance
 from ergosearch.search.mission import Mission
+from ergosearch.physics.leeway import LeewayEnsemble
+from ergosearch.search.drift import drift_of_run
 from ergosearch.search.setup import (effective_settings, initial_targets, make_field, make_potential, pin_changes,
                                      pinned_setup, sensor_of, target_origin)
 from ergosearch.search.targets import Targets
@@ -85,14 +88,14 @@ class Search:
         self.n_steps = int(round(float(ctl["duration"]) / self.dt))
         self.write_every = max(1, int(round(float(ctl["write_interval"]) / self.dt)))
         self.domain = domain_from_settings(s, case.layout.constant)
-        flux, _ = case.fluxes()
-        scale = float(s["flow"]["scale"])
-        # DT of the case (constant/transportProperties), unless this run's --set changes the set-up's D
-        self.D = run_diffusion(case.settings, case.D, s)
-        self.sampler = FlowSampler(case.mesh, flux, case.flow_times(), scale=scale)
-        run_flux = flux if scale == 1.0 else flux * scale  # no copy of the flux history unless scaled
-        self.m_field = make_field(case, s, run_flux, self.sampler, self.D, open_sea=not self.domain.outer_is_wall)
-        del run_flux
+        # the current (x flow.scale), and with a Leeway object the mean leeway in the wind
+        self.drift = drift_of_run(case, s, case.targets_time)
+        # DT of the case (constant/transportProperties), unless this run's --set changes the set-up's D;
+        # plus the spread of the leeway coefficients
+        self.D = run_diffusion(case.settings, case.D, s) + self.drift.D
+        self.sampler = FlowSampler(case.mesh, self.drift.flux, self.drift.times)
+        self.m_field = make_field(case, s, self.drift.flux, self.drift.times, self.sampler, self.D,
+                                  open_sea=not self.domain.outer_is_wall, divergent=self.drift.obj is not None)
         if isinstance(self.m_field, GridField) and self.m_field.transport is not None:
             self.m_field.transport.check_period(self.dt)  # a hopeless D or flow: refused before anything is written
         self.potential = make_potential(case, s)
@@ -119,42 +122,64 @@ class Search:
         self.k = int(round(self.case.targets_time / self.dt))
         self.t = self.k * self.dt
         self.m_field.start(self.case.m0)
-        self.budget = MassBudget(initial=float(np.dot(self.case.m0, self.areas)))
+        self.budget = self._start_budget()
         self.rng = np.random.default_rng(int(s["targets"]["seed"]))
         # the particles' Brownian steps draw from their own stream: the targets' draws stay those of
         # the grid schemes' runs
         self.prng = np.random.default_rng([int(s["targets"]["seed"]), 1])
+        self.lrng = np.random.default_rng([int(s["targets"]["seed"]), 2])  # the leeway's: coefficients, jibes
         self.targets = initial_targets(self.case, s, self.domain, self.rng, self.targets_from)
+        self.leeway = (LeewayEnsemble.draw(self.drift.obj, len(self.targets), self.lrng, self.drift.jibe_probability)
+                       if self.drift.obj is not None else None)
         self.swarm = Swarm.at(self.n_agents, self.mission.base)
         self.avoid.start(np.zeros(0), np.zeros(0), np.zeros(0))
         self.mission.reset()
         self.mission.update(self.k, self.t, self.swarm)
+
+    def _start_budget(self) -> MassBudget:
+        """The budget at the start: m0's integral in the domain; with OpenDrift particles also their
+        share outside the domain (outflow) and ashore (stranded), lost before the search began."""
+        mass = float(np.dot(self.case.m0, self.areas))
+        if self.targets_from != "opendrift":
+            return MassBudget(initial=mass)
+        d = self.case.drift[0]
+        out, ashore = d.share(OUTSIDE), d.share(ASHORE)
+        # m0 is the density of the water's share (mass = share(IN_WATER) up to round-off)
+        return MassBudget(initial=mass + out + ashore, outflow=out, stranded=ashore, remaining=mass,
+                          before=out + ashore)
 
     def _state(self) -> TimeState:
         tg = self.targets
         meta = {"agents": self.swarm.state(),
                 "circles": {"centres": self.avoid.centres.tolist(), "sides": self.avoid.sides.tolist()},
                 "mission": self.mission.state(),
-                "budget": {"initial": self.budget.initial, "detected": self.budget.detected,
-                           "outflow": self.budget.outflow, "remaining": self.budget.remaining},
+                "budget": self.budget.state(),
                 "rng": self.rng.bit_generator.state, "prng": self.prng.bit_generator.state,
+                "lrng": self.lrng.bit_generator.state,
                 "method": self.s["control"]["method"], "setup": self.pinned, "n_targets": len(tg)}
         arrays = {"xy": tg.xy, "status": tg.status, "t_detect": tg.t_detect, "agent": tg.agent,
+                  **(self.leeway.state() if self.leeway is not None else {}),
                   **self.m_field.state()}
         return TimeState(time=self.t, step=self.k, m=self.m, meta=meta, arrays=arrays)
 
     def _restore(self, st: TimeState) -> None:
         self.t, self.k = st.time, st.step
         self.swarm = Swarm.from_state(st.meta["agents"])
-        b = st.meta["budget"]
-        self.budget = MassBudget(initial=b["initial"], detected=b["detected"], outflow=b["outflow"],
-                                 remaining=b["remaining"])
+        self.budget = MassBudget.from_state(st.meta["budget"])
         self.rng = np.random.default_rng()
         self.rng.bit_generator.state = st.meta["rng"]
         self.prng = np.random.default_rng()
         if "prng" in st.meta:
             self.prng.bit_generator.state = st.meta["prng"]
+        self.lrng = np.random.default_rng()
+        if "lrng" in st.meta:
+            self.lrng.bit_generator.state = st.meta["lrng"]
         z = st.arrays
+        self.leeway = None
+        if self.drift.obj is not None:
+            if "lw_side" not in z:
+                raise ValueError(f"time {st.time:g}: no leeway coefficients in the state (written without leeway.object)")
+            self.leeway = LeewayEnsemble.from_state(self.drift.obj, z, self.drift.jibe_probability)
         sizes = {k: len(z[k]) for k in ("xy", "status", "t_detect", "agent")}
         n = st.meta.get("n_targets", sizes["xy"])
         if set(sizes.values()) != {n}:
@@ -247,7 +272,12 @@ class Search:
         c3 = _time.perf_counter()
         outflow = self.m_field.advance(t, dt, self.prng)
         c4 = _time.perf_counter()
-        self.targets.advect(self.sampler, t, dt, self.rng, self.sigma)
+        if self.leeway is None:
+            self.targets.advect(self.sampler, t, dt, self.rng, self.sigma)
+        else:
+            self.targets.advect(self.sampler, t, dt, self.rng, self.sigma,
+                                drift=lambda idx, xy, tt: self.drift.deviation(self.leeway, idx, xy, tt))
+            self.leeway.jibe(dt, self.lrng)
         if len(air):
             sw.x[air], sw.y[air], sw.theta[air] = advance(x, y, th, sw.omega[air], self.v, dt)
         c5 = _time.perf_counter()
@@ -261,8 +291,8 @@ class Search:
     def metrics_row(self) -> list:
         b, tg = self.budget, self.targets
         kappa = tg.n_detected / max(1, len(tg))
-        return [self.t, b.eta, kappa, b.success, b.outflow / b.initial, b.remaining / b.initial, tg.n_left,
-                int(np.count_nonzero(self.mission.flight))]
+        return [self.t, b.eta, kappa, b.success, b.outflow / b.initial, b.stranded / b.initial, b.remaining / b.initial,
+                tg.n_left, int(np.count_nonzero(self.mission.flight))]
 
     # -- the whole run --------------------------------------------------------------------------
     def run(self, restart: bool = False, on_step: Callable[[int, int, list], None] | None = None,

@@ -13,7 +13,7 @@ import yaml
 
 from ergosearch.case import settings as settings_mod
 from ergosearch.case.folder import Case
-from ergosearch.case.drift import target_bandwidth
+from ergosearch.case.drift import ASHORE, IN_WATER, OUTSIDE, target_bandwidth
 from ergosearch.case.rules import areas_in_metres
 from ergosearch.case.settings import SettingsError
 from ergosearch.domain.areas import initial_density
@@ -24,7 +24,10 @@ from ergosearch.physics.potential import Potential
 from ergosearch.physics.probability import GridField, ProbabilityField
 from ergosearch.physics.sampler import FlowSampler
 from ergosearch.physics.transport import Transport
-from ergosearch.search.targets import Targets
+from ergosearch.search.targets import LEFT, STRANDED, WATER, Targets
+
+PLACE_STATUS = np.zeros(3, dtype=np.int8)  # an OpenDrift particle's place at the start -> its target's status
+PLACE_STATUS[[IN_WATER, OUTSIDE, ASHORE]] = [WATER, LEFT, STRANDED]
 
 __all__ = ["effective_settings", "pinned_setup", "pin_changes", "sensor_of", "make_potential", "make_field", "target_origin", "initial_targets"]
 
@@ -96,18 +99,19 @@ def make_potential(case: Case, s: dict) -> Potential:
                      far_alpha=far)
 
 
-def make_field(case: Case, s: dict, flux: np.ndarray, sampler: FlowSampler, D: float, open_sea: bool
-               ) -> ProbabilityField:
+def make_field(case: Case, s: dict, flux: np.ndarray, times: np.ndarray, sampler: FlowSampler, D: float,
+               open_sea: bool, divergent: bool = False) -> ProbabilityField:
     """How the run holds m: particles (transport.scheme particles, dynamic), or cell values moved by
-    the finite-volume transport (dynamic) or not moved (static). `flux` (S, F) m^3/s already scaled
-    by flow.scale; D m^2/s."""
+    the finite-volume transport (dynamic) or not moved (static). `flux` (S, F) m^3/s at times (S,) s,
+    already scaled by flow.scale; D m^2/s; divergent: the flux need not be divergence-free (leeway)."""
     mesh = case.mesh
     sensor = sensor_of(s)
     dynamic = s["control"]["method"] == "dynamic"
     tr = s["transport"]
     if dynamic and tr["scheme"] == "particles":
         return ParticleField(mesh, sampler, D, int(tr["particles_per_cell"]), open_sea=open_sea, sensor=sensor)
-    transport = Transport(mesh, flux, case.flow_times(), D, tr["substeps"], scheme=tr["scheme"]) if dynamic else None
+    transport = (Transport(mesh, flux, times, D, tr["substeps"], scheme=tr["scheme"], divergent=divergent)
+                 if dynamic else None)
     return GridField(mesh.cell_centres[:, :2], mesh.cell_areas, sensor, transport)
 
 
@@ -136,7 +140,7 @@ def target_origin(case: Case, s: dict, domain: Domain) -> tuple[str, str]:
     if src == "m0":
         return "m0", "drawn from 0/m (targets.source m0)"
     if src == "opendrift":
-        pts = case.target_positions()
+        pts = case.drift[0].water
         kde = kde_density(pts, xy, a, target_bandwidth(s, pts, mesh), where=str(case.layout.m0))
         d = _l1(m0, kde, a)
         if d > MATCH_TOLERANCE:
@@ -162,7 +166,8 @@ def initial_targets(case: Case, s: dict, domain: Domain, rng: np.random.Generato
     outer = None if domain.outer_is_wall else domain.outer
     origin = origin or target_origin(case, s, domain)[0]
     if origin == "opendrift":
-        return Targets.at(case.target_positions(n, rng), domain.water, outer=outer)
+        xy, place = case.target_positions(n, rng)
+        return Targets.at(xy, domain.water, outer=outer, status=PLACE_STATUS[place])
     if origin == "m0":
         return Targets.from_density(case.mesh, case.m0, n, domain.water, rng, outer=outer)
     return Targets.draw(areas_in_metres(s, domain.projection), n, domain.water, rng, outer=outer)

@@ -13,7 +13,8 @@ zero-flux condition on m at the coast); for the drift it leaves a target pushed 
 interpolated flow against the coast until the flow or the noise carries it away. A target whose
 step ends outside the open-sea box has left through the open boundary (status LEFT; its position
 is the first one outside the box). Without an open-sea box (`outer=None`, e.g. the cavity)
-all of the outside is wall.
+all of the outside is wall. A target can also start STRANDED (an OpenDrift particle on land or
+stranded by the drift model): it is neither moved nor detected, and counts among all targets.
 """
 
 from __future__ import annotations
@@ -27,17 +28,18 @@ from ergosearch.domain.areas import sample_targets
 from ergosearch.mesh.fvmesh import FvMesh, infer_grid
 from ergosearch.physics.sampler import FlowSampler
 
-__all__ = ["Targets", "WATER", "DETECTED", "LEFT", "sample_in_cells"]
+__all__ = ["Targets", "WATER", "DETECTED", "LEFT", "STRANDED", "sample_in_cells"]
 
-WATER, DETECTED, LEFT = 0, 1, 2  # target status: undetected in the water, detected, left the domain
-_LAND = 3  # where a proposed position lies: on land (not a status)
+WATER, DETECTED, LEFT, STRANDED = 0, 1, 2, 3  # target status: undetected in the water, detected, left the
+# domain, stranded before the search (an OpenDrift particle ashore)
+_LAND = 4  # where a proposed position lies: on land (not a status)
 
 
 # -- targets -----------------------------------------------------------------------------------
 
 @dataclass
 class Targets:
-    """N simulated targets: positions xy (N,2) m, status (N,) (WATER, DETECTED or LEFT), detection
+    """N simulated targets: positions xy (N,2) m, status (N,) (WATER, DETECTED, LEFT, STRANDED), detection
     time t_detect (N,) s (nan while undetected) and detecting agent (N,) (-1 while undetected).
     water: the water polygon (m); outer: the open-sea box polygon (m) or None (closed domain)."""
 
@@ -54,12 +56,13 @@ class Targets:
             shapely.prepare(self.outer)
 
     @classmethod
-    def at(cls, xy: np.ndarray, water: shapely.Geometry, outer: shapely.Geometry | None = None) -> Targets:
-        """Undetected targets at the given positions (N,2) m."""
+    def at(cls, xy: np.ndarray, water: shapely.Geometry, outer: shapely.Geometry | None = None,
+           status: np.ndarray | None = None) -> Targets:
+        """Undetected targets at the given positions (N,2) m; status (N,) WATER (default), LEFT or STRANDED."""
         xy = np.array(xy, dtype=float).reshape(-1, 2)
         n = len(xy)
-        return cls(xy, np.zeros(n, dtype=np.int8), np.full(n, np.nan), np.full(n, -1, dtype=np.int64),
-                   water, outer)
+        st = np.zeros(n, dtype=np.int8) if status is None else np.array(status, dtype=np.int8).reshape(n)
+        return cls(xy, st, np.full(n, np.nan), np.full(n, -1, dtype=np.int64), water, outer)
 
     @classmethod
     def draw(cls, areas: list[dict], n: int, water: shapely.Geometry, rng: np.random.Generator,
@@ -92,6 +95,10 @@ class Targets:
         return int(np.count_nonzero(self.status == LEFT))
 
     @property
+    def n_stranded(self) -> int:
+        return int(np.count_nonzero(self.status == STRANDED))
+
+    @property
     def n_water(self) -> int:
         return int(np.count_nonzero(self.status == WATER))
 
@@ -108,8 +115,9 @@ class Targets:
         return out
 
     def advect(self, sampler: FlowSampler, t: float, dt: float, rng: np.random.Generator,
-               sigma: float = 0.0) -> np.ndarray:
-        """Move the undetected targets from t to t + dt (s): one classical RK4 step in the flow, then
+               sigma: float = 0.0, drift=None) -> np.ndarray:
+        """Move the undetected targets from t to t + dt (s): one classical RK4 step in the flow, plus
+        (if given) drift(indices, xy, t) (K,2) m/s over dt (an Euler step: a target's own leeway), then
         a Brownian error sigma * N(0,1) per axis (m; skipped for sigma = 0). Steps ending on land
         are rejected; targets leaving the open box get status LEFT. Returns the indices of the
         targets that left in this call."""
@@ -125,6 +133,8 @@ class Targets:
         k4 = sampler.velocity_c(z + h * k3, t + h)
         z = z + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         x_flow = np.column_stack([z.real, z.imag])
+        if drift is not None:
+            x_flow += h * drift(act, x, t)
         if sigma > 0:
             x_new = x_flow + sigma * rng.standard_normal((len(act), 2))
         else:

@@ -16,6 +16,11 @@ flow:
                            # obstacle, computed by real OpenFOAM (simplefoam_U.SOURCE.md); `cavity` is a Stokes flow
   mean_speed: 3.0e-4       # scaled to this: lambda = v / mean|w| = 0.015 / 3e-4 = 50
   scale: 1.0
+leeway:                    # wind drift of the objects (Leeway model); off in the paper's scenarios
+  object: null             # e.g. PIW-1 (person in the water), LIFE-RAFT-DB-10; `ergosearch leeway` lists them
+  wind: null               # [east, north] m/s, or a CF-netCDF wind file:
+  wind_file: null
+  jibe_probability: 0.04   # per hour
 transport:
   D: null                           # no drift uncertainty in scenario 1 (null: from drift_error, else 0)
   substeps: null                    # the scheme's own: weno5 as its Courant limit needs, linear 10 (the paper's dt/10)

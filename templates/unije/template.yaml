@@ -20,6 +20,11 @@ flow:
   duration: 21600.0                 # 6 h of snapshots
   snapshot_interval: 1800.0
   scale: 1.0
+leeway:                    # wind drift of the objects (Leeway model); off in the paper's scenarios
+  object: null             # e.g. PIW-1 (person in the water), LIFE-RAFT-DB-10; `ergosearch leeway` lists them
+  wind: null               # [east, north] m/s, or a CF-netCDF wind file:
+  wind_file: null
+  jibe_probability: 0.04   # per hour
 transport:
   drift_error: {e: 330.0, t: 10800.0}   # 330 m after 3 h: D = e^2 / (2 t) = 5.04 m^2/s
   D: null

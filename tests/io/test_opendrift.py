@@ -12,7 +12,7 @@ from ergosearch.case.folder import Case
 from ergosearch.case.rules import domain_from_settings
 from ergosearch.cli import app
 from ergosearch.io.foamio import CaseFileError
-from ergosearch.io.opendrift import KERNEL_CUTOFF, kde_density, read_particles, silverman_bandwidth
+from ergosearch.io.opendrift import ASHORE, IN_WATER, OUTSIDE, KERNEL_CUTOFF, kde_density, read_particles, silverman_bandwidth
 
 LAND = (14.3627, 44.6608)  # on Losinj, inside the unije box
 
@@ -72,26 +72,38 @@ def test_the_search_starts_from_the_files_particles(case, track):
     dom = domain_from_settings(s, c.path / "constant")
     x, y = dom.projection.to_xy(lon3[ok], lat3[ok])
     wet = shapely.contains_xy(dom.water, x, y)
-    xy = c.target_positions()
-    np.testing.assert_allclose(xy, np.column_stack([x[wet], y[wet]]), rtol=0, atol=1e-6)
+    xy, place = c.target_positions()
+    np.testing.assert_allclose(xy[place == IN_WATER], np.column_stack([x[wet], y[wet]]), rtol=0, atol=1e-6)
     inside = shapely.contains_xy(dom.outer, x, y)
     assert (~inside).sum() == 5 and (inside & ~wet).sum() >= 5
+    # all 300 are kept: the 10 the file stranded at 2 h at their last position, ashore
+    assert len(xy) == 300
+    assert np.count_nonzero(place == OUTSIDE) == 5
+    assert np.count_nonzero(place == ASHORE) == (inside & ~wet).sum() + 10
+    lon2, lat2, _ = file_positions(track, 2)
+    gx, gy = dom.projection.to_xy(lon2[:10], lat2[:10])
+    np.testing.assert_allclose(xy[-10:], np.column_stack([gx, gy]), rtol=0, atol=1e-6)
     note = dict(case.notes)["targets"]
-    assert f"{len(xy)} of 300 particles of leeway.nc at 2026-07-14T03:00:00Z (t = 10800 s)" in note
-    assert f"10 inactive, {(inside & ~wet).sum()} on land, 5 outside the domain" in note
+    assert "leeway.nc at 2026-07-14T03:00:00Z (t = 10800 s): 300 of 300 particles seeded" in note
+    assert f"{wet.sum()} in the water ({100 * wet.sum() / 300:.1f} %, m0)" in note
+    assert f"5 outside the domain ({100 * 5 / 300:.1f} %, booked as outflow)" in note
+    assert f"the drift model stranded 10 and deactivated 0" in note
     # drawn for the search: targets.count of them, without replacement (or all, and the rest again)
-    some = c.target_positions(200, np.random.default_rng(1))
-    assert len(some) == 200 and len(np.unique(some, axis=0)) == 200
-    assert {tuple(p) for p in some} <= {tuple(p) for p in xy}
-    many = c.target_positions(1000, np.random.default_rng(1))
+    some, where = c.target_positions(200, np.random.default_rng(1))
+    from collections import Counter
+    assert len(some) == 200 and len(where) == 200
+    assert not Counter(map(tuple, some)) - Counter(map(tuple, xy)), "without replacement (5 share a position)"
+    many, _ = c.target_positions(1000, np.random.default_rng(1))
     assert len(many) == 1000 and {tuple(p) for p in many} == {tuple(p) for p in xy}
 
 
 def test_m0_is_the_particles_density(case):
     c = Case(case.path)
     m0, a = c.m0, c.mesh.cell_areas
-    xy = c.target_positions()
-    assert abs(np.dot(m0, a) - 1.0) <= 1e-12 and m0.min() >= 0
+    xy, place = c.target_positions()
+    xy = xy[place == IN_WATER]
+    # each of the 300 particles carries 1/300: m0 holds the water's share, not a renormalised 1
+    assert abs(np.dot(m0, a) - len(xy) / 300) <= 1e-12 and m0.min() >= 0
     cells = c.mesh.cell_centres[:, :2]
     main = xy[np.linalg.norm(xy - np.median(xy, axis=0), axis=1) < 1500]
     peak = cells[np.argmax(m0)]
@@ -134,7 +146,7 @@ def test_bad_trajectory_files(tmp_path, track):
         build_case("unije", tmp_path / "a", [*args, f"targets.file={track}", "targets.time=2026-07-13T23:00:00Z"])
     dry = opendrift_trajectories(tmp_path / "dry.nc", np.full(4, LAND[0]), np.full(4, LAND[1]), (0.0, 0.0))
     with pytest.raises(CaseFileError, match=r"dry\.nc: no particle in the water at 2026-07-14T03:00:00Z: of 4, "
-                                             r"0 inactive, 4 on land, 0 outside the domain"):
+                                             r"0 inactive \(0 not seeded yet\), 4 ashore, 0 outside the domain"):
         build_case("unije", tmp_path / "a", [*args, f"targets.file={dry}"])
     runner = CliRunner()
     out = runner.invoke(app, ["init", "unije", str(tmp_path / "b"), *[v for a in args for v in ("--set", a)],
@@ -212,3 +224,40 @@ def test_m_nc_starts_at_the_targets_time_not_at_the_loss(case, tmp_path):
         t = netCDF4.num2date(ds["time"][:], ds["time"].units, only_use_cftime_datetimes=False)
         assert str(t[0])[:19] == "2026-07-14 03:00:00"
         assert np.all(np.diff(ds["time"][:]) > 0)
+
+
+def test_the_probability_lost_before_the_search_stays_in_the_budget(case, tmp_path):
+    """Of 300 particles, 5 are outside the box and some ashore at the search start: their shares
+    start in outflow and stranded (not renormalised away), eta starts at 0, the budget sums to 1
+    at every step, and the targets are drawn from all particles, so kappa cannot exceed the share
+    in the water."""
+    import shutil
+
+    from ergosearch.case.output import read_csv
+    from ergosearch.search.loop import Search, effective_settings
+
+    path = tmp_path / "c"
+    shutil.copytree(case.path, path)
+    c = Case(path)
+    _, place = c.target_positions()
+    out, ashore, water = (np.count_nonzero(place == k) / 300 for k in (OUTSIDE, ASHORE, IN_WATER))
+    assert out == 5 / 300 and ashore >= 15 / 300
+    Search(c, effective_settings(c, None, ["control.duration=11400"])).run(restart=True)
+    m = read_csv(path / "postProcessing/metrics.csv")
+    assert m["time"][0] == 10800.0
+    assert m["eta"][0] == pytest.approx(0.0, abs=1e-12) and m["detected"][0] == 0.0
+    assert m["outflow"][0] == pytest.approx(out, abs=1e-12) and m["stranded"][0] == pytest.approx(ashore, abs=1e-12)
+    assert m["remaining"][0] == pytest.approx(water, abs=1e-12)
+    np.testing.assert_allclose(m["detected"] + m["outflow"] + m["stranded"] + m["remaining"], 1.0, atol=1e-12)
+    # eta is what the search took out of the water since it started (detected + outflow since then)
+    np.testing.assert_allclose(m["eta"], m["detected"] + m["outflow"] - out, atol=1e-12)
+    assert np.all(np.diff(m["stranded"]) == 0), "m cannot strand during the run (no flux through the coast)"
+    import csv
+    with (path / "postProcessing/targets.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    st = np.array([int(r["status"]) for r in rows])
+    det = np.array([int(r["detected"]) for r in rows])
+    # 200 targets drawn from all 300 particles: some start out or stranded, and are never detected
+    assert len(st) == 200 and np.count_nonzero(st == 3) > 0 and np.count_nonzero(st == 2) >= 0
+    assert m["kappa"][-1] <= 1 - np.count_nonzero(st == 3) / 200
+    assert np.all(det[st == 3] == 0)

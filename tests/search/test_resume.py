@@ -76,7 +76,7 @@ def test_a_second_run_of_a_running_case_is_refused(case):
         first.kill()
         first.wait()
     times = [float(r.split(",", 1)[0]) for r in (case / "postProcessing/metrics.csv").read_text().splitlines()[1:]
-             if r.count(",") == 7]
+             if r.count(",") == 8]
     assert len(times) > 1 and all(b > a for a, b in zip(times, times[1:]))  # one run's rows, no duplicates
 
 

@@ -34,7 +34,8 @@ def test_a_run_writes_its_outputs_and_keeps_the_budget(small_case):
     summary = Search(c, c.settings).run(restart=True)
     assert summary.steps == 200 and summary.time == pytest.approx(40.0)
     m = _metrics(small_case)
-    assert list(m.dtype.names)[:6] == ["time", "eta", "kappa", "detected", "outflow", "remaining"]
+    assert list(m.dtype.names)[:7] == ["time", "eta", "kappa", "detected", "outflow", "stranded", "remaining"]
+    assert np.all(m["stranded"] == 0), "areas in the water: nothing starts ashore, and m cannot strand"
     assert len(m) == 201
     # closed cavity: nothing flows out; what is not detected remains
     np.testing.assert_allclose(m["detected"] + m["outflow"] + m["remaining"], 1.0, atol=1e-12)
