@@ -53,6 +53,7 @@ test: $(STAMP) openfoam browser
 ## bench: speed benchmarks, side by side with the baselines; JSON in bench/results/
 bench: $(STAMP) openfoam
 	$(PY) bench/run.py
+	$(PY) bench/leeway.py
 
 ## sweep: the lambda sweep of the cavity on Dask (12 lambdas x dynamic/static, T = 900 s) with the paper's Eulerian
 ## transport (weno5), then the same with m as particles beside it; CSVs + figures into docs/figures/

@@ -9,8 +9,8 @@ and no tiles (an optional tile layer is added only with `tiles=`, e.g. an OpenSt
   scale; land and m < 1e-3 of the largest value are transparent). The images are rendered on a
   grid regular in Web Mercator, the projection Leaflet shows, each pixel taking the m of the cell
   under its centre, so they sit exactly on the map;
-- each flight's track (agent, flight, start and end in UTC), the base, the targets at the time
-  shown (found, not found, out of the area or stranded, with the time and agent of each find);
+- each flight's track as flown up to the time shown (agent, flight, start and end in UTC), the
+  base, the targets at the time shown (found, not found, out of the area or stranded, with the time and agent of each find);
 - eta and kappa over time, with the slider's time marked and their values at it.
 
 `window.ergosearch` exposes the map, the layers by name, the frames and `setFrame(k)` (the page's
@@ -40,6 +40,7 @@ __all__ = ["write_html", "MAX_FRAMES", "ASSETS"]
 ASSETS = Path(__file__).with_name("assets") / "leaflet"
 MAX_FRAMES = 60      # written times shown at most (evenly chosen, the first and last always)
 IMAGE_WIDTH = 520    # px of an m frame
+DECADES = 3          # the colour scale of m: log, this many decades below the largest value
 
 
 def _data_uri(path: Path, mime: str) -> str:
@@ -92,12 +93,16 @@ class _Raster:
         self.bounds = [[float(wlat[0]), float(wlon[0])], [float(wlat[1]), float(wlon[1])]]  # [[S, W], [N, E]]
 
     def png(self, m: np.ndarray, vmax: float) -> str:
-        """A data URI of m (C,) 1/m^2 as a PNG: viridis up to vmax, transparent on land and below 1e-3 vmax."""
+        """A data URI of m (C,) 1/m^2 as a PNG: viridis over the DECADES below vmax (log scale: m spreads
+        and thins by orders of magnitude over a search), transparent on land and below them."""
         v = np.zeros(self.cell.shape)
         wet = self.cell >= 0
         v[wet] = m[self.cell[wet]]
-        rgba = colormaps["viridis"](np.clip(v / vmax, 0.0, 1.0))
-        rgba[..., 3] = np.where(wet & (v > 1e-3 * vmax), 0.72, 0.0)
+        shown = wet & (v > vmax * 10.0 ** -DECADES)
+        level = np.zeros(v.shape)
+        level[shown] = 1.0 + np.log10(v[shown] / vmax) / DECADES
+        rgba = colormaps["viridis"](np.clip(level, 0.0, 1.0))
+        rgba[..., 3] = np.where(shown, 0.72, 0.0)
         buf = io.BytesIO()
         imsave(buf, rgba, format="png")
         return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
@@ -152,7 +157,7 @@ def page_data(case_path: str | Path, max_frames: int = MAX_FRAMES, progress=None
     step = max(1, len(met["time"]) // 400)  # the eta/kappa curve: at most ~400 points
     return {
         "name": c.settings["name"], "case": str(c.path), "loss_time": c.settings["mission"]["loss_time"],
-        "bounds": raster.bounds, "vmax": vmax, "frames": frames,
+        "bounds": raster.bounds, "vmax": vmax, "decades": DECADES, "frames": frames,
         "land": {"type": "Feature", "properties": {"name": "land"}, "geometry": _geo(land, to_lonlat)},
         "box": {"type": "Feature", "properties": {"name": "search box"},
                 "geometry": _geo(shapely.LineString(dom.outer.exterior.coords), to_lonlat)},
@@ -238,12 +243,19 @@ _PAGE_JS = r"""
   const first = DATA.frames[0];
   layers['m (probability)'] = L.imageOverlay(first.png, DATA.bounds, {opacity: 1, interactive: false}).addTo(map);
   const palette = ['#1f77b4', '#d62728', '#9467bd', '#ff7f0e', '#17becf', '#e377c2', '#8c564b', '#bcbd22'];
-  layers['flights'] = L.geoJSON(DATA.tracks, {
-    style: f => ({color: palette[f.properties.agent % palette.length], weight: 2}),
-    onEachFeature: (f, l) => l.bindPopup('UAV ' + (f.properties.agent + 1) + ', flight ' + f.properties.flight +
-      '<br>' + (f.properties.start_time || (f.properties.start + ' s')) + ' to ' +
-      (f.properties.end_time || (f.properties.end + ' s')))
-  }).addTo(map);
+  layers['flights'] = L.layerGroup().addTo(map);
+  function drawFlights(t) {  // each flight as flown up to time t, with its times in a popup
+    const g = layers['flights'];
+    g.clearLayers();
+    for (const f of DATA.tracks.features) {
+      const p = f.properties, c = f.geometry.coordinates, pts = [];
+      for (let i = 0; i < c.length && p.times[i] <= t + 1e-6; i++) pts.push([c[i][1], c[i][0]]);
+      if (pts.length < 2) continue;
+      g.addLayer(L.polyline(pts, {color: palette[p.agent % palette.length], weight: 2}).bindPopup(
+        'UAV ' + (p.agent + 1) + ', flight ' + p.flight + '<br>' + (p.start_time || (p.start + ' s')) + ' to ' +
+        (p.end_time || (p.end + ' s'))));
+    }
+  }
   layers['targets'] = L.layerGroup().addTo(map);
   if (DATA.base) {
     layers['base'] = L.circleMarker([DATA.base[1], DATA.base[0]], {radius: 7, color: '#000', weight: 2,
@@ -267,7 +279,7 @@ _PAGE_JS = r"""
 
   // eta / kappa chart (svg, no library)
   const svg = document.getElementById('es-chart');
-  const M = DATA.metrics, W = 300, H = 110, pad = 18;
+  const M = DATA.metrics, W = 300, H = 110, pad = 24;
   const tmax = Math.max(M.t[M.t.length - 1], 1e-9), ymax = Math.max(0.05, ...M.eta, ...M.kappa) * 1.08;
   const X = t => pad + (W - 2 * pad) * t / tmax, Y = v => H - pad - (H - 2 * pad) * v / ymax;
   function line(vals, colour) {
@@ -293,6 +305,8 @@ _PAGE_JS = r"""
   document.getElementById('es-legend').innerHTML =
     '<span class="es-key" style="background:#1f77b4"></span>eta (1 - integral of m) ' +
     '<span class="es-key" style="background:#d62728"></span>kappa (targets found)<br>' +
+    'm: log scale, ' + DATA.decades + ' decades below ' + DATA.vmax.toPrecision(3) + ' m<sup>-2</sup> ' +
+    '(yellow) to purple; land and less are clear<br>' +
     COLOUR.map((c, i) => '<span class="es-key" style="background:' + c + '"></span>' + STATUS[i]).join(' ');
   document.getElementById('title').textContent = DATA.name + (DATA.loss_time ? ' (loss ' + DATA.loss_time + ')' : '');
 
@@ -303,6 +317,7 @@ _PAGE_JS = r"""
     const fr = DATA.frames[k];
     layers['m (probability)'].setUrl(fr.png);
     drawTargets(fr);
+    drawFlights(fr.t);
     slider.value = String(k);
     document.getElementById('es-clock').textContent = 't = ' + fr.t + ' s' + (fr.clock ? ' (' + fr.clock + ')' : '');
     document.getElementById('es-values').textContent = 'eta ' + fr.eta.toFixed(4) + ', kappa ' + fr.kappa.toFixed(4) +

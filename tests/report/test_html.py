@@ -66,7 +66,7 @@ def test_the_page_holds_the_run(page_file):
     shown = float(np.mean(img[..., 3] > 0))
     c = run.case
     x0, y0, x1, y1 = run.domain.outer.bounds
-    expect = float(np.dot(c.m0 > 1e-3 * d["vmax"], c.mesh.cell_areas)) / ((x1 - x0) * (y1 - y0))
+    expect = float(np.dot(c.m0 > 10.0 ** -d["decades"] * d["vmax"], c.mesh.cell_areas)) / ((x1 - x0) * (y1 - y0))
     assert shown == pytest.approx(expect, rel=0.1)
 
 
@@ -92,7 +92,7 @@ def test_the_page_in_a_real_browser(page_file, tmp_path):
             assert on_map
             n_tracks = page.evaluate("window.ergosearch.layers['flights'].getLayers().length")
             n_targets = page.evaluate("window.ergosearch.layers['targets'].getLayers().length")
-            assert n_tracks == len(_data(page_file)["tracks"]["features"]) > 0 and n_targets == 300
+            assert n_tracks == 0 and n_targets == 300, "at t = 0 nobody has flown yet"
             src0 = page.evaluate("document.querySelector('img.leaflet-image-layer').src")
             clock0 = page.text_content("#es-clock")
             # move the slider as a user does: its value, then the input event
@@ -101,6 +101,8 @@ def test_the_page_in_a_real_browser(page_file, tmp_path):
             src1 = page.evaluate("document.querySelector('img.leaflet-image-layer').src")
             assert src1 != src0 and src1.startswith("data:image/png;base64,")
             assert page.text_content("#es-clock") != clock0 and "t = 2400 s" in page.text_content("#es-clock")
+            n_tracks = page.evaluate("window.ergosearch.layers['flights'].getLayers().length")
+            assert n_tracks == len(_data(page_file)["tracks"]["features"]) > 0, "at the end every flight is drawn"
             found = page.evaluate("window.ergosearch.layers['targets'].getLayers().filter(m => m.options.color === '#2ca02c').length")
             last = _data(page_file)["frames"][-1]
             assert found == sum(1 for p in last["targets"] if p[2] == 1)
@@ -111,3 +113,19 @@ def test_the_page_in_a_real_browser(page_file, tmp_path):
             assert all(u.startswith(("file:", "data:")) for u in requests), "the page needs no network"
         finally:
             browser.close()
+
+
+def test_a_background_map_is_optional_and_a_rectangle_has_no_map(page_file, tmp_path):
+    from ergosearch.report.html import write_html
+
+    url = "https://tile.openstreetmap.org/{z}/{x}/{y}.png"
+    page = write_html(page_file.parent.parent, out=tmp_path / "tiles.html", tiles=url)
+    assert f'const TILES = "{url}";' in page.read_text()
+    assert "const TILES = null;" in page_file.read_text()
+    c = build_case("cavity", tmp_path / "cav", ["mesh.fvm_cell_size=0.02", "mesh.fem_size=0.04", "control.duration=2",
+                                                "targets.count=10"])
+    case = Case(c.path)
+    Search(case, effective_settings(case, None, [])).run(restart=True)
+    r = CliRunner().invoke(app, ["report", str(c.path), "--html"])
+    assert r.exit_code == 2 and "has no geographic position" in r.output and "Traceback" not in r.output
+    assert not (c.path / "report").exists(), "refused before anything is drawn"
