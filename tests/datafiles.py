@@ -85,11 +85,31 @@ def cf_currents(path: Path, east, north, seconds=(0.0, 21600.0), t0=T0, dtype="f
     return path
 
 
+def _leeway_properties(leeway, lon) -> dict:
+    if leeway is None:
+        return {}
+    a_d, b_d, eps_d, eps_c, cw_slope, cw_offset = leeway
+    n, k = lon.shape
+    gone = ~np.isfinite(lon)
+
+    def var(values, units):
+        v = np.repeat(np.broadcast_to(np.asarray(values, dtype=float), (n,))[:, None], k, axis=1).astype(np.float32)
+        v[gone] = np.nan
+        return (("trajectory", "time"), v, {"units": units})
+
+    side = np.where(np.asarray(cw_slope) >= 0, 0, 1)
+    return {"downwind_slope": var(a_d, "%"), "downwind_offset": var(b_d, "cm/s"), "downwind_eps": var(eps_d, "cm/s"),
+            "crosswind_eps": var(eps_c, "cm/s"), "crosswind_slope": var(cw_slope, "1"),
+            "crosswind_offset": var(cw_offset, "cm/s"), "orientation": var(side, "1")}
+
+
 def opendrift_trajectories(path: Path, lon0, lat0, velocity_deg_per_h=(0.002, -0.001), hours=range(7),
-                           t0=T0, deactivate=None) -> Path:
+                           t0=T0, deactivate=None, leeway=None) -> Path:
     """An OpenDrift-like file: P particles starting at lon0/lat0 (P,), moving linearly by
     velocity_deg_per_h (dlon, dlat per hour); deactivate: {particle index: output index at which
-    it strands (status 1 there, NaN after)}."""
+    it strands (status 1 there, NaN after)}; leeway: (downwind slope %, offset cm/s, eps_d (P,),
+    eps_c (P,), crosswind slope (P,), crosswind offset (P,)) written as the element properties an
+    OpenDrift Leeway run writes (downwind_slope, ..., orientation by trajectory and time)."""
     lon0, lat0 = np.asarray(lon0, dtype=float), np.asarray(lat0, dtype=float)
     hours = np.asarray(list(hours), dtype=float)
     times = t0 + (hours * 3600e9).astype("timedelta64[ns]")
@@ -110,7 +130,8 @@ def opendrift_trajectories(path: Path, lon0, lat0, velocity_deg_per_h=(0.002, -0
          "status": (("trajectory", "time"), status,
                     {"flag_values": np.array([0, 1], dtype=np.int32), "flag_meanings": "active stranded",
                      "long_name": "status of particle"}),
-         "z": (("trajectory", "time"), np.zeros(lon.shape, dtype=np.float32), {"units": "m"})},
+         "z": (("trajectory", "time"), np.zeros(lon.shape, dtype=np.float32), {"units": "m"}),
+         **_leeway_properties(leeway, lon)},
         coords={"trajectory": ("trajectory", np.arange(n, dtype=np.int32), {"cf_role": "trajectory_id"}),
                 "time": ("time", times, {"standard_name": "time", "long_name": "time"})},
         attrs={"Conventions": "CF-1.11, ACDD-1.3", "featureType": "trajectory", "title": "OpenDrift Leeway test",

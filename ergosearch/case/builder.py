@@ -148,11 +148,12 @@ def _build(s: dict, tdir: Path, root: Path, dest: Path, say: Callable[[str], Non
     flow_src = _copy_input(s, "flow", "file", tdir, root) if s["flow"]["kind"] == "netcdf" else None
     track_src = _copy_input(s, "targets", "file", tdir, root) if s["targets"]["source"] == "opendrift" else None
     grid = read_currents(flow_src) if flow_src is not None else None
+    wind = None
     if s["leeway"]["wind_file"] is not None:  # read now: a bad wind file is refused at init, not at run time
         wind = read_currents(_copy_input(s, "leeway", "wind_file", tdir, root), quantity="wind")
         notes.append(("wind", f"{wind.path.name}: {wind.names[0]}/{wind.names[1]}, {len(wind.east)} time(s), "
                               f"{len(wind.lon)} x {len(wind.lat)} lon/lat nodes"))
-    epoch = loss_epoch(s, track_src, grid)
+    epoch = loss_epoch(s, track_src, grid, wind)
     if epoch is not None:
         notes.append(("loss of the targets (t = 0)", iso(epoch)))
     t = lap("domain", t)

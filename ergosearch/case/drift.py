@@ -28,9 +28,9 @@ from ergosearch.mesh.fvmesh import FvMesh
 __all__ = ["DriftStart", "loss_epoch", "target_epoch", "drift_start", "target_bandwidth", "IN_WATER", "OUTSIDE", "ASHORE"]
 
 
-def loss_epoch(s: dict, track: Path | None, grid) -> np.datetime64 | None:
+def loss_epoch(s: dict, track: Path | None, grid, wind=None) -> np.datetime64 | None:
     """The loss of the targets: mission.loss_time, else the first time of the trajectory file, else of
-    the current file; written back into the set-up. None when nothing gives one."""
+    the current file, else of the wind file; written back into the set-up. None when nothing gives one."""
     m = s["mission"]
     if m["loss_time"] is not None:
         return to_datetime64(m["loss_time"])
@@ -39,6 +39,8 @@ def loss_epoch(s: dict, track: Path | None, grid) -> np.datetime64 | None:
         epoch = first_time(track)
     elif grid is not None and grid.times is not None:
         epoch = grid.times[0]
+    elif wind is not None and wind.times is not None:
+        epoch = wind.times[0]
     if epoch is not None:
         m["loss_time"] = iso(epoch)
     return epoch

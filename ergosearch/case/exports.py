@@ -229,7 +229,7 @@ def write_m_netcdf(case_path: str | Path, out: str | Path | None = None, spacing
                 "long_name": f"area of the grid cell projected to {crs_name}", "standard_name": "cell_area",
                 "units": "m2", "grid_mapping": "crs"}),
             "remaining": (("time",), remaining, {
-                "long_name": "integral of m over the water on the finite-volume mesh (1 - eta)", "units": "1"}),
+                "long_name": "integral of m over the water on the finite-volume mesh (1 - eta, less what was lost before the search)", "units": "1"}),
             "crs": ((), np.int32(0), {
                 "grid_mapping_name": "latitude_longitude", "longitude_of_prime_meridian": 0.0,
                 "semi_major_axis": _WGS84_A, "inverse_flattening": 1.0 / _WGS84_F,

@@ -73,17 +73,18 @@ class Case:
                                 "and > 0 (the search needs probability somewhere, and m0 is normalised by it)")
         return m
 
-    @cached_property
-    def inputs_digest(self) -> str:
-        """A hash of the files a run's numbers come from besides its set-up: the polyMesh, the FEM
-        mesh, 0/m, constant/transportProperties, the flow sources and the wind file (a resumed run
-        checks it)."""
+    def inputs_digest(self, s: dict | None = None) -> str:
+        """A hash of the files a run's numbers come from besides its set-up s (default the case's): the
+        polyMesh, the FEM mesh, 0/m, constant/transportProperties, the flow sources, the OpenDrift file
+        and the wind file the set-up names (a resumed run checks it)."""
+        s = self.settings if s is None else s
         lay = self.layout
         files = [lay.polymesh / n for n in ("points", "faces", "owner", "neighbour", "boundary")]
         files += [lay.fem, lay.m0, lay.transport_properties] + [p for _, p in self.flow_sources()]
-        wind = self.settings["leeway"]["wind_file"]
-        if wind is not None:
-            files.append(lay.constant / wind)
+        for section, key in (("targets", "file"), ("leeway", "wind_file")):
+            name = s[section][key]
+            if name is not None and (section != "targets" or s["targets"]["source"] == "opendrift"):
+                files.append(lay.constant / name)
         try:
             return _digest(files)
         except OSError as exc:
@@ -138,19 +139,21 @@ class Case:
         return self.drift[1] if self.settings["targets"]["source"] == "opendrift" else 0.0
 
     def target_positions(self, n: int | None = None, rng: np.random.Generator | None = None
-                         ) -> tuple[np.ndarray, np.ndarray]:
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Start positions (n,2) m of the simulated targets from the OpenDrift particles seeded at
-        `targets_time`, and where each is (n,) (case.drift.IN_WATER, OUTSIDE or ASHORE): all of them
-        when n is None; else n of them, drawn with `rng` (default seeded by targets.seed) without
-        replacement, or every particle and the rest with replacement when n exceeds their number."""
+        `targets_time`, where each is (n,) (case.drift.IN_WATER, OUTSIDE or ASHORE) and which particle
+        it is (n,) (an index into `drift[0]`): all of them when n is None; else n of them, drawn with
+        `rng` (default seeded by targets.seed) without replacement, or every particle and the rest with
+        replacement when n exceeds their number."""
         d = self.drift[0]
-        if n is None:
-            return d.xy.copy(), d.place.copy()
-        rng = rng if rng is not None else np.random.default_rng(int(self.settings["targets"]["seed"]))
         k = len(d.xy)
-        pick = (rng.choice(k, size=n, replace=False) if n <= k
-                else np.concatenate([np.arange(k), rng.choice(k, size=n - k, replace=True)]))
-        return d.xy[pick], d.place[pick]
+        if n is None:
+            pick = np.arange(k)
+        else:
+            rng = rng if rng is not None else np.random.default_rng(int(self.settings["targets"]["seed"]))
+            pick = (rng.choice(k, size=n, replace=False) if n <= k
+                    else np.concatenate([np.arange(k), rng.choice(k, size=n - k, replace=True)]))
+        return d.xy[pick], d.place[pick], pick
 
     def flow_sources(self) -> list[tuple[float, Path]]:
         """(time, U file) of the flow: the snapshots of constant/flow, or 0/U alone."""

@@ -35,7 +35,7 @@ from ergosearch.io.foamio import CaseFileError
 from ergosearch.io.netcdf import open_netcdf
 from ergosearch.domain.geometry import Domain
 
-__all__ = ["DriftParticles", "read_particles", "first_time", "place_particles", "kde_density", "silverman_bandwidth",
+__all__ = ["DriftParticles", "LEEWAY_VARIABLES", "read_particles", "first_time", "place_particles", "kde_density", "silverman_bandwidth",
            "KERNEL_CUTOFF", "IN_WATER", "OUTSIDE", "ASHORE"]
 
 KERNEL_CUTOFF = 4.0  # the kernel is truncated at this many bandwidths
@@ -60,6 +60,8 @@ class DriftParticles:
     gone_lat: np.ndarray
     gone_stranded: np.ndarray
     n_unseeded: int
+    leeway: dict[str, np.ndarray] | None = None  # an OpenDrift Leeway file's own coefficients of the active ones
+
 
     @property
     def n_seeded(self) -> int:
@@ -124,6 +126,23 @@ def first_time(path: str | Path) -> np.datetime64:
         ds.close()
 
 
+LEEWAY_VARIABLES = (("dw_slope", ("downwind_slope", "downwindSlope")), ("dw_offset", ("downwind_offset", "downwindOffset")),
+                    ("eps_d", ("downwind_eps", "downwindEps")), ("eps_c", ("crosswind_eps", "crosswindEps")),
+                    ("cw_slope", ("crosswind_slope", "crosswindSlope")),
+                    ("cw_offset", ("crosswind_offset", "crosswindOffset")), ("side", ("orientation",)))
+
+
+def _leeway_arrays(ds, dims) -> dict[str, np.ndarray] | None:
+    """The Leeway element properties (trajectory, time) an OpenDrift Leeway run writes, if all are there."""
+    out = {}
+    for ours, names in LEEWAY_VARIABLES:
+        name = next((n for n in names if n in ds.variables and ds[n].dims == dims), None)
+        if name is None:
+            return None
+        out[ours] = name
+    return out
+
+
 def _flag_value(status, meaning: str, default: float) -> float:
     meanings = str(status.attrs.get("flag_meanings", "")).split()
     values = np.atleast_1d(status.attrs.get("flag_values", []))
@@ -150,11 +169,15 @@ def read_particles(path: str | Path, when: np.datetime64) -> DriftParticles:
             st = np.asarray(status.transpose(pdim, tdim).values, dtype=float)
             active &= st == _flag_value(status, "active", 0.0)
             stranded = st == _flag_value(status, "stranded", np.nan)
+        names = _leeway_arrays(ds, lon_v.dims)
+        coef = ({k: np.asarray(ds[n].transpose(pdim, tdim).values, dtype=float) for k, n in names.items()}
+                if names is not None else None)
     finally:
         ds.close()
     if len(times) > 1 and times[-1] < times[0]:  # a backtracking run (time steps < 0): read in time order
         times, lon, lat = times[::-1], lon[:, ::-1], lat[:, ::-1]
         placed, active, stranded = placed[:, ::-1], active[:, ::-1], stranded[:, ::-1]
+        coef = {k: v[:, ::-1] for k, v in coef.items()} if coef is not None else None
     when = np.datetime64(when, "ns")
     t = seconds_since(times, when)  # output times relative to `when`, s
     if t[0] > _TIME_TOL or t[-1] < -_TIME_TOL:
@@ -179,8 +202,14 @@ def read_particles(path: str | Path, when: np.datetime64) -> DriftParticles:
     at = last - np.argmax(seen[gone, ::-1], axis=1)
     glon, glat = lon[gone, at], lat[gone, at]
     gstr = stranded[gone, :last + 1].any(axis=1)
+    # the Leeway coefficients of the active ones at the last output time at or before `when` (a jibe
+    # between two output times is not known)
+    lw = {k: v[ok, last] for k, v in coef.items()} if coef is not None else None
+    if lw is not None and not all(np.all(np.isfinite(v)) for v in lw.values()):
+        lw = None
     return DriftParticles(path=path, lon=plon, lat=plat, time=when, n_total=len(lon), n_inactive=int(len(lon) - ok.sum()),
-                          gone_lon=glon, gone_lat=glat, gone_stranded=gstr, n_unseeded=int(np.count_nonzero(~seeded)))
+                          gone_lon=glon, gone_lat=glat, gone_stranded=gstr, n_unseeded=int(np.count_nonzero(~seeded)),
+                          leeway=lw)
 
 
 IN_WATER, OUTSIDE, ASHORE = 0, 1, 2  # where a seeded particle is at the targets' time

@@ -15,7 +15,8 @@ eps_c = s_side N(0,1). With the wind W m/s blowing towards the azimuth theta = a
 
 (the crosswind sign as OpenDrift and the original Leeway code apply it). A jibe flips the sign of
 the crosswind slope a_c (not of the offset), with the hourly probability p (default 0.04) turned
-into the rate -ln(1 - p) / 3600 per second. The formula is the same in any frame turned against
+into the rate -ln(1 - p) / 3600 per second (as OpenDrift's Leeway does now; its earlier versions
+flipped with p dt / 3600 per step, 2 % less often at p = 0.04). The formula is the same in any frame turned against
 east/north, so it is applied to the wind in the case frame.
 
 For the probability density m, which is the ensemble of all such objects, `LeewayClass` gives the
@@ -180,6 +181,23 @@ class LeewayEnsemble:
         slope = np.where(side == 0, obj.cw_slope[0], obj.cw_slope[1]).astype(float)
         offset = np.where(side == 0, obj.cw_offset[0], obj.cw_offset[1]).astype(float)
         return cls(obj, side.astype(np.int8), eps_d, eps_c, slope, offset, jibe_rate(jibe_probability))
+
+    @classmethod
+    def from_particles(cls, obj: LeewayClass, coef: dict[str, np.ndarray], pick: np.ndarray,
+                       jibe_probability: float) -> LeewayEnsemble:
+        """The coefficients a drift model's own objects carry (an OpenDrift Leeway file's element
+        properties: coef[name] (P,) for its P active particles); pick (n,) the particle of each
+        object, >= P for particles no longer active (never moved: zeros)."""
+        n, P = len(pick), len(coef["eps_d"])
+        act = pick < P
+
+        def take(name, fill=0.0):
+            out = np.full(n, fill, dtype=float)
+            out[act] = coef[name][pick[act]]
+            return out
+
+        return cls(obj, take("side").astype(np.int8), take("eps_d"), take("eps_c"), take("cw_slope"), take("cw_offset"),
+                   jibe_rate(jibe_probability))
 
     def velocity(self, idx: np.ndarray, wind: np.ndarray) -> np.ndarray:
         """Leeway velocities (K,2) m/s of the objects `idx` in the wind (K,2) m/s (same frame)."""

@@ -213,6 +213,10 @@ def domain_figure(run: Run, frame: Frame, fig: Figure | None = None) -> Figure:
         ax.scatter(*frame.targets_xy[det].T, s=14, marker="x", c="#2ca02c", lw=0.9, zorder=5)
         handles += [Line2D([], [], ls="", marker="o", ms=2.5, c="k", label=f"targets not detected ({water.sum()})"),
                     Line2D([], [], ls="", marker="x", ms=5, c="#2ca02c", label=f"detected ({det.sum()})")]
+        ashore = st == 3
+        if ashore.any():
+            ax.scatter(*frame.targets_xy[ashore].T, s=6, marker="s", c="#b5651d", lw=0, zorder=5)
+            handles.append(Line2D([], [], ls="", marker="s", ms=3, c="#b5651d", label=f"stranded ({ashore.sum()})"))
         if (st == 2).any():
             handles.append(Line2D([], [], ls="", label=f"left the domain ({(st == 2).sum()})"))
 
@@ -284,11 +288,13 @@ def eta_kappa_figure(run: Run) -> Figure:
     fig, ax = plt.subplots(figsize=(6.4, 4.0), layout="constrained")
     for a, b in _ground_spans(run):
         ax.axvspan(a / div, b / div, color="0.92", lw=0, zorder=0)
-    ax.plot(t, m["eta"], color="#1f77b4", lw=1.6, label="η: survey accomplishment 1 − ∫m")
+    ax.plot(t, m["eta"], color="#1f77b4", lw=1.6, label="η: survey accomplishment (1 − ∫m)")
     ax.step(t, m["kappa"], where="post", color="#d62728", lw=1.4, label="κ: targets detected")
     ax.plot(t, m["detected"], color="#2ca02c", lw=1.1, ls="--", label="probability detected")
     if np.any(m["outflow"] > 1e-12):
         ax.plot(t, m["outflow"], color="#7f7f7f", lw=1.1, ls=":", label="probability out (open sea)")
+    if "stranded" in m and np.any(m["stranded"] > 1e-12):
+        ax.plot(t, m["stranded"], color="#b5651d", lw=1.1, ls=":", label="probability stranded")
     if _ground_spans(run):
         ax.fill_between([], [], color="0.92", label="agents on the ground")
     ax.set_xlim(t[0], t[-1] if t[-1] > t[0] else t[0] + 1)

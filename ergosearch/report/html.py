@@ -138,7 +138,9 @@ def page_data(case_path: str | Path, max_frames: int = MAX_FRAMES, progress=None
     run = Run(c.path)
     dom = run.domain
     to_lonlat = dom.projection.to_lonlat
-    times = _frame_times(run.times, max_frames)
+    # 0/m of a case whose targets are taken later (OpenDrift particles) holds m at that time
+    t_start = c.targets_time
+    times = _frame_times([t for t in run.times if t >= t_start - 1e-9], max_frames)
     raster = _Raster(run)
     fields = []
     for k, t in enumerate(times):
@@ -177,11 +179,16 @@ def write_html(case_path: str | Path, out: str | Path | None = None, max_frames:
     c = geographic_case(case_path)
     out = Path(out) if out is not None else c.layout.report / "map.html"
     js, css = _leaflet()
-    page = (_TEMPLATE.replace("/*LEAFLET_CSS*/", css).replace("/*LEAFLET_JS*/", js)
-            .replace("/*PAGE_CSS*/", _PAGE_CSS).replace("/*PAGE_JS*/", _PAGE_JS)
+    def script_json(v) -> str:  # JSON inside <script>: no '<' that could end or open a tag
+        return json.dumps(v, separators=(",", ":")).replace("<", "\\u003c")
+
+    # the data go in last, so that nothing inside them can be taken for a placeholder
+    page = (_TEMPLATE.replace("/*LEAFLET_CSS*/", css).replace("/*PAGE_CSS*/", _PAGE_CSS)
             .replace("__TITLE__", _escape(f"ergosearch — {data['name']}"))
-            .replace("/*DATA*/null", json.dumps(data, separators=(",", ":")).replace("</", "<\\/"))
-            .replace("/*TILES*/null", json.dumps(tiles)))
+            .replace("/*TILES*/null", script_json(tiles)).replace("/*PAGE_JS*/", _PAGE_JS))
+    head, tail = page.split("/*DATA*/null", 1)
+    head = head.replace("/*LEAFLET_JS*/", js)
+    page = head + script_json(data) + tail
     return atomic_write(out, lambda p: p.write_text(page, encoding="utf-8"))
 
 
@@ -303,7 +310,7 @@ _PAGE_JS = r"""
   marker.setAttribute('y1', pad); marker.setAttribute('y2', H - pad); marker.setAttribute('stroke', '#444');
   marker.setAttribute('stroke-dasharray', '3 2'); svg.appendChild(marker);
   document.getElementById('es-legend').innerHTML =
-    '<span class="es-key" style="background:#1f77b4"></span>eta (1 - integral of m) ' +
+    '<span class="es-key" style="background:#1f77b4"></span>eta (survey accomplishment) ' +
     '<span class="es-key" style="background:#d62728"></span>kappa (targets found)<br>' +
     'm: log scale, ' + DATA.decades + ' decades below ' + DATA.vmax.toPrecision(3) + ' m<sup>-2</sup> ' +
     '(yellow) to purple; land and less are clear<br>' +

@@ -50,7 +50,7 @@ class Frame:
     tracks: list[np.ndarray]         # per agent (K,2) m: the current (or last) flight up to `time`
     flight: int | None               # the flight on at `time` (None: no flight column; 0: on the ground)
     targets_xy: np.ndarray | None    # (N,2) m
-    targets_status: np.ndarray | None  # (N,) 0 in the water, 1 detected, 2 left the domain
+    targets_status: np.ndarray | None  # (N,) 0 in the water, 1 detected, 2 left the domain, 3 stranded
     arrow_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # (K,2) m
     arrow_uv: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # (K,2) m/s
 

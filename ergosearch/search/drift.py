@@ -10,6 +10,11 @@
   (`LeewayEnsemble`) in the wind where it is.
 The snapshots are at the union of the current's and the wind's times, each linear in time between
 its own; flow.scale scales the current only.
+
+The targets' coefficients: an OpenDrift Leeway file's own (its particles keep their coefficients and
+jibe state: the spread keeps growing from the loss), else drawn at the targets' time (the spread of
+the leeway then grows from that time; what came before is in m0). D and the mean crosswind slope
+are measured from the same time as the targets' coefficients, so that m and the targets agree.
 """
 
 from __future__ import annotations
@@ -82,8 +87,19 @@ def _wind_cells(case: Case, s: dict) -> tuple[np.ndarray, np.ndarray]:
     return np.tile([east, north], (mesh.n_cells, 1))[None].astype(float), np.array([0.0])
 
 
-def drift_of_run(case: Case, s: dict, t0: float) -> Drift:
-    """The drift of a run with set-up s (its --set) whose targets start at t0 s from the loss."""
+def _mean_speed(wind: np.ndarray, times: np.ndarray, areas: np.ndarray, t0: float, t1: float) -> float:
+    """Time-mean over [t0, t1] s of the area-mean wind speed (m/s), trapezoids between the snapshots."""
+    speed = np.array([np.dot(np.hypot(w[:, 0], w[:, 1]), areas) / areas.sum() for w in wind])
+    if len(times) == 1 or t1 <= t0:
+        return float(np.interp(t0, times, speed))
+    at = np.unique(np.concatenate([[t0, t1], times[(times > t0) & (times < t1)]]))
+    v = np.interp(at, times, speed)
+    return float(np.sum(0.5 * (v[1:] + v[:-1]) * np.diff(at)) / (t1 - t0))
+
+
+def drift_of_run(case: Case, s: dict, t0: float, memory: bool = False) -> Drift:
+    """The drift of a run with set-up s (its --set) whose targets start at t0 s from the loss.
+    memory: the targets carry a drift model's coefficients from the loss (else drawn at t0)."""
     flux, _ = case.fluxes()
     times = case.flow_times()
     scale = float(s["flow"]["scale"])
@@ -100,13 +116,14 @@ def drift_of_run(case: Case, s: dict, t0: float) -> Drift:
     rate = jibe_rate(float(lw["jibe_probability"]))
     T = float(s["control"]["duration"])
     k = 2.0 * rate
-    # the mean sign of the crosswind slopes, e^{-k t}, averaged over the run (t0..T)
-    factor = (float(np.exp(-k * t0) - np.exp(-k * T)) / (k * (T - t0))) if (k > 0 and T > t0) else 1.0
+    born = 0.0 if memory else t0  # when the targets' coefficients (and their slopes' signs) were drawn
+    # the mean sign of the crosswind slopes, e^{-k (t - born)}, averaged over the run (t0..T)
+    factor = (float(np.exp(-k * (t0 - born)) - np.exp(-k * (T - born))) / (k * (T - t0))
+              if (k > 0 and T > t0) else 1.0)
     mesh = case.mesh
     lee = mean_leeway(obj, wind_u, factor)  # (U, C, 2)
     faces = [interpolate_to_faces(mesh, np.column_stack([u, np.zeros(len(u))])) for u in lee]
-    speed = float(np.mean([np.dot(np.hypot(w[:, 0], w[:, 1]), mesh.cell_areas) / mesh.cell_areas.sum()
-                           for w in wind_u]))
-    D = leeway_diffusion(obj, speed, t0, T, rate)
+    speed = _mean_speed(wind_u, union, mesh.cell_areas, t0, T)
+    D = leeway_diffusion(obj, speed, t0 - born, T - born, rate)
     return Drift(cur + np.stack(faces), union, obj, FlowSampler.from_cells(mesh, wind_u, union), factor, D, speed,
                  float(lw["jibe_probability"]))

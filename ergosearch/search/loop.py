@@ -45,7 +45,7 @@ from ergosearch.physics.sensing import point_exposure
 from ergosearch.search.agents import Swarm, advance, heading_rate, wrap
 from ergosearch.search.avoidance import Avoidance
 from ergosearch.search.mission import Mission
-from ergosearch.physics.leeway import LeewayEnsemble
+from ergosearch.physics.leeway import LeewayEnsemble, leeway_class
 from ergosearch.search.drift import drift_of_run
 from ergosearch.search.setup import (effective_settings, initial_targets, make_field, make_potential, pin_changes,
                                      pinned_setup, sensor_of, target_origin)
@@ -89,7 +89,9 @@ class Search:
         self.write_every = max(1, int(round(float(ctl["write_interval"]) / self.dt)))
         self.domain = domain_from_settings(s, case.layout.constant)
         # the current (x flow.scale), and with a Leeway object the mean leeway in the wind
-        self.drift = drift_of_run(case, s, case.targets_time)
+        # an OpenDrift Leeway file's particles bring their own coefficients (checked against leeway.object)
+        self.file_leeway = self._file_leeway(case, s)
+        self.drift = drift_of_run(case, s, case.targets_time, memory=self.file_leeway is not None)
         # DT of the case (constant/transportProperties), unless this run's --set changes the set-up's D;
         # plus the spread of the leeway coefficients
         self.D = run_diffusion(case.settings, case.D, s) + self.drift.D
@@ -128,13 +130,34 @@ class Search:
         # the grid schemes' runs
         self.prng = np.random.default_rng([int(s["targets"]["seed"]), 1])
         self.lrng = np.random.default_rng([int(s["targets"]["seed"]), 2])  # the leeway's: coefficients, jibes
-        self.targets = initial_targets(self.case, s, self.domain, self.rng, self.targets_from)
-        self.leeway = (LeewayEnsemble.draw(self.drift.obj, len(self.targets), self.lrng, self.drift.jibe_probability)
-                       if self.drift.obj is not None else None)
+        self.targets, picked = initial_targets(self.case, s, self.domain, self.rng, self.targets_from)
+        self.leeway = None
+        if self.drift.obj is not None and self.file_leeway is not None and picked is not None:
+            self.leeway = LeewayEnsemble.from_particles(self.drift.obj, self.file_leeway, picked,
+                                                        self.drift.jibe_probability)
+        elif self.drift.obj is not None:
+            self.leeway = LeewayEnsemble.draw(self.drift.obj, len(self.targets), self.lrng, self.drift.jibe_probability)
         self.swarm = Swarm.at(self.n_agents, self.mission.base)
         self.avoid.start(np.zeros(0), np.zeros(0), np.zeros(0))
         self.mission.reset()
         self.mission.update(self.k, self.t, self.swarm)
+
+    @staticmethod
+    def _file_leeway(case: Case, s: dict) -> dict | None:
+        """The Leeway coefficients of an OpenDrift file's particles, when the run has a leeway object and
+        the file carries them (an OpenDrift Leeway run); SettingsError if they are of another class."""
+        if s["leeway"]["object"] is None or s["targets"]["source"] != "opendrift":
+            return None
+        coef = case.drift[0].particles.leeway
+        if coef is None:
+            return None
+        obj = leeway_class(s["leeway"]["object"])
+        got = float(np.median(coef["dw_slope"]))
+        if abs(got - obj.dw_slope) > 1e-3 or abs(float(np.median(coef["dw_offset"])) - obj.dw_offset) > 1e-3:
+            raise SettingsError(f"{case.layout.constant / s['targets']['file']}: its particles are Leeway objects with "
+                                f"a downwind slope of {got:g} %, not those of leeway.object {obj.key} "
+                                f"({obj.dw_slope:g} %); set leeway.object to the file's object class")
+        return coef
 
     def _start_budget(self) -> MassBudget:
         """The budget at the start: m0's integral in the domain; with OpenDrift particles also their
@@ -198,7 +221,7 @@ class Search:
     @cached_property
     def pinned(self) -> dict:
         """The set-up this run's numbers depend on (`setup.pinned_setup`), kept in every state."""
-        return pinned_setup(self.s, self.D, self.case.inputs_digest)
+        return pinned_setup(self.s, self.D, self.case.inputs_digest(self.s))
 
     def _resume_point(self) -> tuple[float | None, list[str]]:
         """Restore the latest written state that reads back whole, with every metrics row before it,

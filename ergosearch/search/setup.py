@@ -159,15 +159,16 @@ def target_origin(case: Case, s: dict, domain: Domain) -> tuple[str, str]:
 
 
 def initial_targets(case: Case, s: dict, domain: Domain, rng: np.random.Generator, origin: str | None = None
-                    ) -> Targets:
+                    ) -> tuple[Targets, np.ndarray | None]:
     """The simulated targets at the start: targets.count drawn with `rng` from where `target_origin`
-    says (the target areas, the case's 0/m cell by cell, or the OpenDrift particles)."""
+    says (the target areas, the case's 0/m cell by cell, or the OpenDrift particles); and for the
+    particles, which particle each target is (an index into `case.drift[0]`), else None."""
     n = int(s["targets"]["count"])
     outer = None if domain.outer_is_wall else domain.outer
     origin = origin or target_origin(case, s, domain)[0]
     if origin == "opendrift":
-        xy, place = case.target_positions(n, rng)
-        return Targets.at(xy, domain.water, outer=outer, status=PLACE_STATUS[place])
+        xy, place, pick = case.target_positions(n, rng)
+        return Targets.at(xy, domain.water, outer=outer, status=PLACE_STATUS[place]), pick
     if origin == "m0":
-        return Targets.from_density(case.mesh, case.m0, n, domain.water, rng, outer=outer)
-    return Targets.draw(areas_in_metres(s, domain.projection), n, domain.water, rng, outer=outer)
+        return Targets.from_density(case.mesh, case.m0, n, domain.water, rng, outer=outer), None
+    return Targets.draw(areas_in_metres(s, domain.projection), n, domain.water, rng, outer=outer), None

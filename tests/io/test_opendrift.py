@@ -72,7 +72,7 @@ def test_the_search_starts_from_the_files_particles(case, track):
     dom = domain_from_settings(s, c.path / "constant")
     x, y = dom.projection.to_xy(lon3[ok], lat3[ok])
     wet = shapely.contains_xy(dom.water, x, y)
-    xy, place = c.target_positions()
+    xy, place, _ = c.target_positions()
     np.testing.assert_allclose(xy[place == IN_WATER], np.column_stack([x[wet], y[wet]]), rtol=0, atol=1e-6)
     inside = shapely.contains_xy(dom.outer, x, y)
     assert (~inside).sum() == 5 and (inside & ~wet).sum() >= 5
@@ -89,18 +89,18 @@ def test_the_search_starts_from_the_files_particles(case, track):
     assert f"5 outside the domain ({100 * 5 / 300:.1f} %, booked as outflow)" in note
     assert f"the drift model stranded 10 and deactivated 0" in note
     # drawn for the search: targets.count of them, without replacement (or all, and the rest again)
-    some, where = c.target_positions(200, np.random.default_rng(1))
+    some, where, _ = c.target_positions(200, np.random.default_rng(1))
     from collections import Counter
     assert len(some) == 200 and len(where) == 200
     assert not Counter(map(tuple, some)) - Counter(map(tuple, xy)), "without replacement (5 share a position)"
-    many, _ = c.target_positions(1000, np.random.default_rng(1))
+    many, _, _ = c.target_positions(1000, np.random.default_rng(1))
     assert len(many) == 1000 and {tuple(p) for p in many} == {tuple(p) for p in xy}
 
 
 def test_m0_is_the_particles_density(case):
     c = Case(case.path)
     m0, a = c.m0, c.mesh.cell_areas
-    xy, place = c.target_positions()
+    xy, place, _ = c.target_positions()
     xy = xy[place == IN_WATER]
     # each of the 300 particles carries 1/300: m0 holds the water's share, not a renormalised 1
     assert abs(np.dot(m0, a) - len(xy) / 300) <= 1e-12 and m0.min() >= 0
@@ -239,7 +239,7 @@ def test_the_probability_lost_before_the_search_stays_in_the_budget(case, tmp_pa
     path = tmp_path / "c"
     shutil.copytree(case.path, path)
     c = Case(path)
-    _, place = c.target_positions()
+    _, place, _ = c.target_positions()
     out, ashore, water = (np.count_nonzero(place == k) / 300 for k in (OUTSIDE, ASHORE, IN_WATER))
     assert out == 5 / 300 and ashore >= 15 / 300
     Search(c, effective_settings(c, None, ["control.duration=11400"])).run(restart=True)

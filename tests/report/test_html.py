@@ -25,7 +25,8 @@ ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--d
 @pytest.fixture(scope="module")
 def page_file(tmp_path_factory):
     c = build_case("unije", tmp_path_factory.mktemp("html") / "c",
-                   [*SMALL_UNIJE, "control.duration=2400", "targets.count=300", "mission.delay=0"])
+                   [*SMALL_UNIJE, "control.duration=2400", "targets.count=300", "mission.delay=0",
+                    "name=Unije <!--</script><script>x", "mission.loss_time=2026-07-14T00:00:00Z"])
     case = Case(c.path)
     Search(case, effective_settings(case, None, [])).run(restart=True)
     r = CliRunner().invoke(app, ["report", str(c.path), "--html"])
@@ -58,6 +59,8 @@ def test_the_page_holds_the_run(page_file):
     assert abs(box[:, 0].min() - w) < 1e-6 and abs(box[:, 0].max() - e) < 1e-6
     assert abs(box[:, 1].min() - s) < 1e-6 and abs(box[:, 1].max() - n) < 1e-6
     assert len({f["png"] for f in d["frames"]}) == len(d["frames"])
+    assert d["name"] == "Unije <!--</script><script>x" and page_file.read_text().count("</script>") == 3
+    assert [f["clock"] for f in d["frames"]][:2] == ["2026-07-14T00:00:00Z", "2026-07-14T00:05:00Z"]
     # the first image: the share of its pixels that show m is the share of the box where m0 > 1e-3 vmax
     # (area-weighted over the mesh's cells; pixels are equal areas in Web Mercator, which over this
     # box differ by < 0.3 %)
@@ -68,6 +71,18 @@ def test_the_page_holds_the_run(page_file):
     x0, y0, x1, y1 = run.domain.outer.bounds
     expect = float(np.dot(c.m0 > 10.0 ** -d["decades"] * d["vmax"], c.mesh.cell_areas)) / ((x1 - x0) * (y1 - y0))
     assert shown == pytest.approx(expect, rel=0.1)
+    # where the image puts m's largest cell: its place computed here from the bounds (Web Mercator,
+    # row 0 at the north), and the colour there the top of the scale (a flipped or shifted image fails)
+    import pyproj
+    from matplotlib import colormaps
+    k = int(np.argmax(c.m0))
+    lon, lat = run.domain.projection.to_lonlat(c.mesh.cell_centres[k:k + 1, 0], c.mesh.cell_centres[k:k + 1, 1])
+    merc = pyproj.Transformer.from_crs("EPSG:4326", "EPSG:3857", always_xy=True)
+    (X0, X1), (Y0, Y1) = merc.transform([w, e], [s, n])
+    px, py = merc.transform(lon[0], lat[0])
+    col = int((px - X0) / (X1 - X0) * img.shape[1])
+    row = int((Y1 - py) / (Y1 - Y0) * img.shape[0])
+    np.testing.assert_allclose(img[row, col, :3], colormaps["viridis"](1.0)[:3], atol=0.02)
 
 
 @pytest.mark.skipif(not CHROMIUM.is_file(), reason="Debian's chromium is not installed: `make browser` installs it")
@@ -129,3 +144,19 @@ def test_a_background_map_is_optional_and_a_rectangle_has_no_map(page_file, tmp_
     r = CliRunner().invoke(app, ["report", str(c.path), "--html"])
     assert r.exit_code == 2 and "has no geographic position" in r.output and "Traceback" not in r.output
     assert not (c.path / "report").exists(), "refused before anything is drawn"
+
+
+def test_an_opendrift_cases_page_starts_at_the_targets_time(tmp_path):
+    """0/m of an OpenDrift case holds m at the targets' time: the page's first frame is stamped then."""
+    from datafiles import opendrift_trajectories
+    from ergosearch.report.html import page_data
+
+    rng = np.random.default_rng(3)
+    f = opendrift_trajectories(tmp_path / "lw.nc", rng.normal(14.318, 0.004, 200), rng.normal(44.655, 0.003, 200))
+    c = build_case("unije", tmp_path / "c", [*SMALL_UNIJE, "targets.source=opendrift", f"targets.file={f}",
+                                              "targets.count=50", "mission.delay=3600", "control.duration=3900"])
+    case = Case(c.path)
+    Search(case, effective_settings(case, None, [])).run(restart=True)
+    d = page_data(c.path)
+    assert d["frames"][0]["t"] == 3600.0 and d["frames"][0]["clock"] == "2026-07-14T01:00:00Z"
+    assert len(d["frames"][0]["targets"]) == 50

@@ -200,3 +200,78 @@ def test_the_wind_piles_m_and_the_targets_up_at_a_coast_and_a_cut_run_resumes_ex
     assert np.dot(m[xy[:, 1] > 39000], a[xy[:, 1] > 39000]) > 0.3, "m gathers in the cells along the north wall"
     t = st.arrays["xy"]
     assert t[:, 1].max() < 40000 and np.mean(t[:, 1] > 38000) > 0.3
+
+
+def test_bad_leeway_input_is_refused_with_its_key(run):
+    from typer.testing import CliRunner
+
+    from ergosearch.cli import app
+
+    before = (run.path / "postProcessing/metrics.csv").read_bytes()
+    for sets, says in ((["leeway.object=RAFT-9"], "leeway.object: unknown Leeway object class 'RAFT-9'"),
+                       (["leeway.wind=null"], "leeway: a leeway object needs a wind"),
+                       (["leeway.wind_file=w.nc"], "leeway: a leeway object needs a wind"),
+                       (["leeway.jibe_probability=1.5"], "leeway.jibe_probability"),
+                       (["leeway.wind=[3]"], "leeway.wind")):
+        r = CliRunner().invoke(app, ["run", str(run.path), *[x for s in sets for x in ("--set", s)]])
+        assert r.exit_code == 2 and says in r.output and "Traceback" not in r.output, (sets, r.output)
+    assert (run.path / "postProcessing/metrics.csv").read_bytes() == before
+
+
+def test_targets_take_an_opendrift_leeway_files_own_coefficients(tmp_path):
+    """A Leeway run's file carries each element's coefficients: the targets drawn from its particles
+    carry the same (the spread keeps its memory from the loss); a file of another class is refused."""
+    from datafiles import SMALL_UNIJE, opendrift_trajectories
+    from ergosearch.case.settings import SettingsError
+
+    rng = np.random.default_rng(8)
+    n = 300
+    eps_d, eps_c = 12.0 * np.abs(rng.standard_normal(n)), 9.4 * rng.standard_normal(n)
+    slope = np.where(np.arange(n) % 2 == 0, 0.54, -0.54)
+    f = opendrift_trajectories(tmp_path / "lw.nc", rng.normal(14.318, 0.004, n), rng.normal(44.655, 0.003, n),
+                               leeway=(0.96, 0.0, eps_d, eps_c, slope, np.zeros(n)))
+    args = [*SMALL_UNIJE, "targets.source=opendrift", f"targets.file={f}", "targets.count=100",
+            "leeway.object=PIW-1", "leeway.wind=[4, 3]", "control.duration=10980"]
+    c = build_case("unije", tmp_path / "c", args)
+    case = Case(c.path)
+    search = Search(case, effective_settings(case, None, []))
+    assert search.file_leeway is not None
+    search.reset()
+    _, _, pick = case.target_positions()
+    # which particle each target is: its position among the file's particles at 3 h
+    from ergosearch.io.opendrift import read_particles
+    p = read_particles(case.path / "constant/lw.nc", case.epoch + np.timedelta64(3, "h"))
+    x, y = search.domain.projection.to_xy(p.lon, p.lat)
+    d = np.hypot(search.targets.xy[:, None, 0] - x[None], search.targets.xy[:, None, 1] - y[None])
+    who = d.argmin(axis=1)
+    assert d.min(axis=1).max() < 1e-6
+    np.testing.assert_allclose(search.leeway.eps_d, eps_d[who], rtol=1e-6)
+    np.testing.assert_allclose(search.leeway.cw_slope, slope[who], rtol=1e-6)
+    # the file's particles were seeded at the loss: D counts the spread's growth from then
+    from ergosearch.physics.leeway import jibe_rate, leeway_class, leeway_diffusion
+    W, T = 5.0, 10980.0
+    assert search.drift.D == pytest.approx(leeway_diffusion(leeway_class("PIW-1"), W, 10800.0, T, jibe_rate(0.04)),
+                                           rel=1e-3)
+    with pytest.raises(SettingsError, match="downwind slope of 0.96 %, not those of leeway.object LIFE-RAFT-DB-10"):
+        Search(case, effective_settings(case, None, ["leeway.object=LIFE-RAFT-DB-10"]))
+
+
+def test_fresh_coefficients_at_a_later_start_spread_as_the_D_of_the_run_says():
+    """Objects whose coefficients are drawn at the targets' time t0 = 6 h (no drift model's memory):
+    their variance grows over [t0, T] as from a new start, and that is the D the run gives m."""
+    from ergosearch.physics.leeway import LeewayEnsemble, jibe_rate, leeway_class, leeway_diffusion
+
+    obj = leeway_class("PIW-4")  # asymmetric sides: the mean crosswind matters too
+    n, t0, T, dt = 40000, 21600.0, 43200.0, 300.0
+    ens = LeewayEnsemble.draw(obj, n, np.random.default_rng(1), P_JIBE)
+    rng = np.random.default_rng(2)
+    wind = np.tile([0.0, 8.0], (n, 1))
+    xy = np.zeros((n, 2))
+    for _ in range(int((T - t0) / dt)):
+        xy += dt * ens.velocity(np.arange(n), wind)
+        ens.jibe(dt, rng)
+    grow = 0.5 * xy.var(axis=0).sum()
+    D = leeway_diffusion(obj, 8.0, 0.0, T - t0, jibe_rate(P_JIBE))  # as drift_of_run takes it without memory
+    assert grow == pytest.approx(2 * D * (T - t0), rel=0.03)
+    wrong = leeway_diffusion(obj, 8.0, t0, T, jibe_rate(P_JIBE))  # from the loss: what the targets do not do
+    assert abs(wrong / D - 1) > 0.3
