@@ -166,7 +166,7 @@ def run(
     for note in summary.notes:
         console.print(Text(f"note: {note}"))
     table.add_row("time", f"{summary.time:g} s ({summary.steps} control steps)")
-    table.add_row("eta (1 - integral of m)", f"{summary.eta:.4f}")
+    table.add_row("eta (survey accomplishment)", f"{summary.eta:.4f}")
     table.add_row("kappa (targets detected)", f"{summary.kappa:.4f}")
     table.add_row("probability detected / out", f"{summary.detected:.4f} / {summary.outflow:.4f}")
     if summary.flights:
@@ -242,7 +242,7 @@ def report(
         table = Table(title=f"report {cases[0]} ({s['name']}, {s['method']})", show_header=False)
         table.add_row("time", f"{s['time']:g} s of {s['duration']:g} s ({s['steps']} control steps"
                               f"{'' if s['finished'] else ', not finished'})")
-        table.add_row("eta (1 - integral of m)", f"{s['eta']:.4f}")
+        table.add_row("eta (survey accomplishment)", f"{s['eta']:.4f}")
         table.add_row("kappa (targets detected)", f"{s['kappa']:.4f} ({s['targets_detected']} of {s['targets']})")
         table.add_row("eta - kappa", f"{s['eta_minus_kappa']:+.4f}")
         table.add_row("probability detected / out", f"{s['detected']:.4f} / {s['outflow']:.4f}")
