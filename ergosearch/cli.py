@@ -144,9 +144,8 @@ def run(
         _ = c.mesh, c.m0, c.D
         flux, rep = c.fluxes()
         search = Search(c, s)
-        own_d = search.D - search.drift.D  # the set-up's D, without the leeway's spread
         console.print(f"case {case}: {c.mesh.n_cells:,} cells, {len(flux)} flow snapshot(s), D = {search.D:g} m^2/s"
-                      f"{'' if own_d == c.D else f' (set for this run; the case has {c.D:g})'}, "
+                      f"{'' if search.D_setup == c.D else f' (set for this run; the case has {c.D:g})'}, "
                       f"method {s['control']['method']}; fluxes: {rep}; targets: {search.targets_note}"
                       f"{_leeway_note(search.drift)}", markup=False)
     columns = (TextColumn("[progress.description]{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),

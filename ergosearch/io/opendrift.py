@@ -132,14 +132,22 @@ LEEWAY_VARIABLES = (("dw_slope", ("downwind_slope", "downwindSlope")), ("dw_offs
                     ("cw_offset", ("crosswind_offset", "crosswindOffset")), ("side", ("orientation",)))
 
 
+OPTIONAL_VARIABLES = (("object_type", ("object_type", "objectType")), ("age", ("age_seconds",)))
+
+
 def _leeway_arrays(ds, dims) -> dict[str, np.ndarray] | None:
-    """The Leeway element properties (trajectory, time) an OpenDrift Leeway run writes, if all are there."""
+    """The Leeway element properties (trajectory, time) an OpenDrift Leeway run writes, if all are there
+    (and its object type and the elements' ages where it writes them)."""
     out = {}
     for ours, names in LEEWAY_VARIABLES:
         name = next((n for n in names if n in ds.variables and ds[n].dims == dims), None)
         if name is None:
             return None
         out[ours] = name
+    for ours, names in OPTIONAL_VARIABLES:
+        name = next((n for n in names if n in ds.variables and ds[n].dims == dims), None)
+        if name is not None:
+            out[ours] = name
     return out
 
 
@@ -205,8 +213,10 @@ def read_particles(path: str | Path, when: np.datetime64) -> DriftParticles:
     # the Leeway coefficients of the active ones at the last output time at or before `when` (a jibe
     # between two output times is not known)
     lw = {k: v[ok, last] for k, v in coef.items()} if coef is not None else None
-    if lw is not None and not all(np.all(np.isfinite(v)) for v in lw.values()):
-        lw = None
+    for k, v in (lw or {}).items():
+        if not np.all(np.isfinite(v)):
+            raise CaseFileError(f"{path}: the Leeway property {names[k]} has no value for "
+                                f"{int(np.count_nonzero(~np.isfinite(v)))} active particles at {iso(times[last])}")
     return DriftParticles(path=path, lon=plon, lat=plat, time=when, n_total=len(lon), n_inactive=int(len(lon) - ok.sum()),
                           gone_lon=glon, gone_lat=glat, gone_stranded=gstr, n_unseeded=int(np.count_nonzero(~seeded)),
                           leeway=lw)

@@ -185,10 +185,11 @@ def write_html(case_path: str | Path, out: str | Path | None = None, max_frames:
     # the data go in last, so that nothing inside them can be taken for a placeholder
     page = (_TEMPLATE.replace("/*LEAFLET_CSS*/", css).replace("/*PAGE_CSS*/", _PAGE_CSS)
             .replace("__TITLE__", _escape(f"ergosearch — {data['name']}"))
-            .replace("/*TILES*/null", script_json(tiles)).replace("/*PAGE_JS*/", _PAGE_JS))
+            .replace("/*PAGE_JS*/", _PAGE_JS))
     head, tail = page.split("/*DATA*/null", 1)
     head = head.replace("/*LEAFLET_JS*/", js)
-    page = head + script_json(data) + tail
+    tail_a, tail_b = tail.split("/*TILES*/null", 1)
+    page = head + script_json(data) + tail_a + script_json(tiles) + tail_b
     return atomic_write(out, lambda p: p.write_text(page, encoding="utf-8"))
 
 

@@ -97,9 +97,10 @@ def _mean_speed(wind: np.ndarray, times: np.ndarray, areas: np.ndarray, t0: floa
     return float(np.sum(0.5 * (v[1:] + v[:-1]) * np.diff(at)) / (t1 - t0))
 
 
-def drift_of_run(case: Case, s: dict, t0: float, memory: bool = False) -> Drift:
+def drift_of_run(case: Case, s: dict, t0: float, born: float | None = None) -> Drift:
     """The drift of a run with set-up s (its --set) whose targets start at t0 s from the loss.
-    memory: the targets carry a drift model's coefficients from the loss (else drawn at t0)."""
+    born: when the targets' coefficients were drawn, s from the loss (a drift model's objects carry
+    theirs from their seeding); None: at t0 (drawn by the run)."""
     flux, _ = case.fluxes()
     times = case.flow_times()
     scale = float(s["flow"]["scale"])
@@ -116,7 +117,7 @@ def drift_of_run(case: Case, s: dict, t0: float, memory: bool = False) -> Drift:
     rate = jibe_rate(float(lw["jibe_probability"]))
     T = float(s["control"]["duration"])
     k = 2.0 * rate
-    born = 0.0 if memory else t0  # when the targets' coefficients (and their slopes' signs) were drawn
+    born = t0 if born is None else min(float(born), t0)  # when the coefficients (and slope signs) were drawn
     # the mean sign of the crosswind slopes, e^{-k (t - born)}, averaged over the run (t0..T)
     factor = (float(np.exp(-k * (t0 - born)) - np.exp(-k * (T - born))) / (k * (T - t0))
               if (k > 0 and T > t0) else 1.0)

@@ -45,7 +45,9 @@ from ergosearch.physics.sensing import point_exposure
 from ergosearch.search.agents import Swarm, advance, heading_rate, wrap
 from ergosearch.search.avoidance import Avoidance
 from ergosearch.search.mission import Mission
-from ergosearch.physics.leeway import LeewayEnsemble, leeway_class
+from ergosearch.domain.epoch import seconds_since
+from ergosearch.io.opendrift import first_time
+from ergosearch.physics.leeway import LeewayEnsemble, leeway_class, leeway_classes
 from ergosearch.search.drift import drift_of_run
 from ergosearch.search.setup import (effective_settings, initial_targets, make_field, make_potential, pin_changes,
                                      pinned_setup, sensor_of, target_origin)
@@ -91,10 +93,11 @@ class Search:
         # the current (x flow.scale), and with a Leeway object the mean leeway in the wind
         # an OpenDrift Leeway file's particles bring their own coefficients (checked against leeway.object)
         self.file_leeway = self._file_leeway(case, s)
-        self.drift = drift_of_run(case, s, case.targets_time, memory=self.file_leeway is not None)
+        self.drift = drift_of_run(case, s, case.targets_time, born=self._born(case))
         # DT of the case (constant/transportProperties), unless this run's --set changes the set-up's D;
         # plus the spread of the leeway coefficients
-        self.D = run_diffusion(case.settings, case.D, s) + self.drift.D
+        self.D_setup = run_diffusion(case.settings, case.D, s)
+        self.D = self.D_setup + self.drift.D
         self.sampler = FlowSampler(case.mesh, self.drift.flux, self.drift.times)
         self.m_field = make_field(case, s, self.drift.flux, self.drift.times, self.sampler, self.D,
                                   open_sea=not self.domain.outer_is_wall, divergent=self.drift.obj is not None)
@@ -152,12 +155,35 @@ class Search:
         if coef is None:
             return None
         obj = leeway_class(s["leeway"]["object"])
-        got = float(np.median(coef["dw_slope"]))
-        if abs(got - obj.dw_slope) > 1e-3 or abs(float(np.median(coef["dw_offset"])) - obj.dw_offset) > 1e-3:
-            raise SettingsError(f"{case.layout.constant / s['targets']['file']}: its particles are Leeway objects with "
-                                f"a downwind slope of {got:g} %, not those of leeway.object {obj.key} "
-                                f"({obj.dw_slope:g} %); set leeway.object to the file's object class")
+        where = case.layout.constant / s["targets"]["file"]
+        keys = list(leeway_classes())
+        if "object_type" in coef:  # OpenDrift numbers the classes of the same table from 1
+            kinds = {int(round(v)) for v in coef["object_type"]}
+            names = sorted(keys[k - 1] if 1 <= k <= len(keys) else f"number {k}" for k in kinds)
+            if names != [obj.key]:
+                raise SettingsError(f"{where}: its particles are Leeway objects of class {', '.join(names)}, not "
+                                    f"{obj.key} (leeway.object); set leeway.object to the file's class")
+        tol = 1e-3  # the file stores float32
+        ok = (np.allclose(coef["dw_slope"], obj.dw_slope, atol=tol) and np.allclose(coef["dw_offset"], obj.dw_offset, atol=tol)
+              and np.all(np.isclose(np.abs(coef["cw_slope"]), abs(obj.cw_slope[0]), atol=tol)
+                         | np.isclose(np.abs(coef["cw_slope"]), abs(obj.cw_slope[1]), atol=tol)))
+        if not ok:
+            got = float(np.median(coef["dw_slope"]))
+            raise SettingsError(f"{where}: its particles are Leeway objects with a downwind slope of {got:g} % "
+                                f"(median), not all those of leeway.object {obj.key} ({obj.dw_slope:g} %); set "
+                                "leeway.object to the file's object class")
         return coef
+
+    def _born(self, case: Case) -> float | None:
+        """When the targets' coefficients were drawn, s from the loss: an OpenDrift file's objects at
+        their seeding (the time minus their mean age, else the file's first time); None: at the targets'
+        time (drawn by the run)."""
+        if self.file_leeway is None:
+            return None
+        t0 = case.targets_time
+        if "age" in self.file_leeway:
+            return t0 - float(np.mean(self.file_leeway["age"]))
+        return float(seconds_since(first_time(case.layout.constant / self.s["targets"]["file"]), case.epoch))
 
     def _start_budget(self) -> MassBudget:
         """The budget at the start: m0's integral in the domain; with OpenDrift particles also their

@@ -71,8 +71,8 @@ def test_opendrift_s_spread_after_6_h_is_the_published_coefficients_spread():
     se_d, se_c = np.sqrt(var_d / 2000), np.sqrt(var_c / 2000)
     assert abs(dy.mean() - mean_d) < 4 * se_d
     assert abs(dx.mean() - 2160.0 + mean_c) < 4 * se_c  # the current: 0.1 m/s x 6 h east
-    assert dy.std() == pytest.approx(np.sqrt(var_d), rel=0.07)
-    assert dx.std() == pytest.approx(np.sqrt(var_c), rel=0.07)
+    assert dy.std() == pytest.approx(np.sqrt(var_d), rel=0.05)  # about 3 sampling errors of a std
+    assert dx.std() == pytest.approx(np.sqrt(var_c), rel=0.05)
 
 
 def test_a_case_from_the_real_file_takes_its_objects_coefficients(tmp_path):
@@ -91,7 +91,32 @@ def test_a_case_from_the_real_file_takes_its_objects_coefficients(tmp_path):
     search.reset()
     with xr.open_dataset(FILE) as ds:
         eps = ds.downwind_eps.values[:, 3].astype(float)
-    water = search.targets.status == 0
-    assert set(np.round(search.leeway.eps_d[water], 4)) <= set(np.round(eps, 4))
+    # each target is the particle at its position, with that particle's coefficients
+    p = read_particles(FILE, T0 + np.timedelta64(3, "h"))
+    x, y = search.domain.projection.to_xy(p.lon, p.lat)
+    water = np.flatnonzero(search.targets.status == 0)
+    d = np.hypot(search.targets.xy[water, None, 0] - x[None], search.targets.xy[water, None, 1] - y[None])
+    assert d.min(axis=1).max() < 1e-6
+    # (several particles can share a position only by chance; their coefficients then all fit)
+    for i, j in zip(water, d.argmin(axis=1)):
+        same = np.flatnonzero(d[list(water).index(i)] < 1e-6)
+        assert np.any(np.isclose(search.leeway.eps_d[i], eps[same], atol=1e-5))
+    assert search.drift.D > 0
     summary = search.run(restart=True)
     assert summary.time == 11400.0
+    # the same case told the objects are rafts is refused, naming the file's class
+    from ergosearch.case.settings import SettingsError
+    with pytest.raises(SettingsError, match="Leeway objects of class PIW-1, not LIFE-RAFT-DB-10"):
+        Search(case, effective_settings(case, None, ["leeway.object=LIFE-RAFT-DB-10"]))
+
+
+def test_between_two_output_times_the_coefficients_are_the_earlier_times():
+    """At 3.5 h the positions are interpolated; the coefficients (a jibe flips the slope) are those of
+    3 h, the last output time at or before (a jibe between output times is not known)."""
+    p = read_particles(FILE, T0 + np.timedelta64(210, "m"))
+    with xr.open_dataset(FILE) as ds:
+        s3, s4 = ds.crosswind_slope.values[:, 3].astype(float), ds.crosswind_slope.values[:, 4].astype(float)
+        lon3, lon4 = ds.lon.values[:, 3].astype(float), ds.lon.values[:, 4].astype(float)
+    assert np.any(s3 != s4), "some jibed between 3 h and 4 h"
+    np.testing.assert_array_equal(p.leeway["cw_slope"], s3)
+    np.testing.assert_allclose(p.lon, 0.5 * (lon3 + lon4), rtol=0, atol=1e-9)

@@ -252,8 +252,19 @@ def test_targets_take_an_opendrift_leeway_files_own_coefficients(tmp_path):
     W, T = 5.0, 10980.0
     assert search.drift.D == pytest.approx(leeway_diffusion(leeway_class("PIW-1"), W, 10800.0, T, jibe_rate(0.04)),
                                            rel=1e-3)
-    with pytest.raises(SettingsError, match="downwind slope of 0.96 %, not those of leeway.object LIFE-RAFT-DB-10"):
+    with pytest.raises(SettingsError, match=r"downwind slope of 0.96 % \(median\), not all those of leeway.object "
+                                            "LIFE-RAFT-DB-10"):
         Search(case, effective_settings(case, None, ["leeway.object=LIFE-RAFT-DB-10"]))
+    # a file whose particles are of two classes (800 of them rafts) is not taken for one
+    import xarray as xr
+    with xr.open_dataset(case.path / "constant/lw.nc") as ds:
+        mixed = ds.load()
+    v = mixed["downwind_slope"].values
+    v[:800] = np.where(np.isfinite(v[:800]), 3.39, v[:800])
+    mixed.to_netcdf(tmp_path / "mixed.nc")
+    m = build_case("unije", tmp_path / "m", [*args[:-4], f"targets.file={tmp_path / 'mixed.nc'}", *args[-3:]])
+    with pytest.raises(SettingsError, match="not all those of leeway.object PIW-1"):
+        Search(Case(m.path), Case(m.path).settings)
 
 
 def test_fresh_coefficients_at_a_later_start_spread_as_the_D_of_the_run_says():
