@@ -4,6 +4,7 @@ the coastline; init -> run -> report --html, with units where people type them. 
 flight plans an autopilot loads (checked with pymavlink) and the page (checked in tests/report)."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 from typer.testing import CliRunner
@@ -20,8 +21,14 @@ def test_currents_drift_file_and_coastline_to_plans_and_a_map(tmp_path):
     drift = opendrift_trajectories(tmp_path / "leeway.nc", rng.normal(14.318, 0.004, 400),
                                    rng.normal(44.655, 0.003, 400))
     wind = era5_wind(tmp_path / "era5.nc", 6.0, 2.0)
+    import shutil
+    land = shutil.copyfile(Path(__file__).parents[1] / "templates/unije/coastline.geojson", tmp_path / "land.geojson")
+    base = tmp_path / "base.geojson"
+    base.write_text(json.dumps({"type": "FeatureCollection", "features": [{"type": "Feature", "properties": {},
+                                "geometry": {"type": "Point", "coordinates": [14.3585, 44.640]}}]}))
     case = tmp_path / "sar"
     sets = ["mesh.fvm_cell_size=200", "mesh.fem_size=400",  # a small mesh for the test; the README's is the template's
+            f"domain.coastline={land}", "domain.bbox=[14.27, 44.57, 14.38, 44.70]", f"mission.base={base}",
             "flow.kind=netcdf", f"flow.file={cur}", "targets.source=opendrift", f"targets.file={drift}",
             "leeway.object=PIW-1", f"leeway.wind_file={wind}", "agents.speed=19.4kn", "mission.delay=PT1H",
             "mission.endurance=4min", "control.duration=3840", "targets.count=200"]
