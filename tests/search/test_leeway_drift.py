@@ -286,3 +286,43 @@ def test_fresh_coefficients_at_a_later_start_spread_as_the_D_of_the_run_says():
     assert grow == pytest.approx(2 * D * (T - t0), rel=0.03)
     wrong = leeway_diffusion(obj, 8.0, t0, T, jibe_rate(P_JIBE))  # from the loss: what the targets do not do
     assert abs(wrong / D - 1) > 0.3
+
+
+def test_a_current_file_and_the_leeway_add_up_in_a_run(tmp_path):
+    """A Copernicus-Marine-layout current (0.1 m/s east, 8 hourly times) and a steady 8 m/s wind toward
+    the north on the Unije case, 2000 PIW-1 targets 3.4 km from any coast, 30 min: the targets' and m's
+    mean drift is the case's current there plus the mean leeway north (derived here from the
+    coefficients), through the run's own drift (the union of the current's times and the wind's, current
+    + leeway fluxes). The current is the case's projected one: an eastward current cannot cross Losinj,
+    and the projection turns it (0.1 m/s east in the file, (0.037, -0.014) m/s at this point)."""
+    from datafiles import SMALL_UNIJE, cmems_currents
+
+    t = 1800.0
+    alpha = -20 * A_D / S_D
+    mu = S_D * norm.pdf(alpha) / norm.sf(alpha)
+    north = ((A_D + mu / 20) * 8.0 + mu / 2) / 100 * t  # 161 m
+    cur = cmems_currents(tmp_path / "cmems.nc", 0.1, 0.0)
+    c = build_case("unije", tmp_path / "c", [
+        *SMALL_UNIJE, "flow.kind=netcdf", f"flow.file={cur}", "mission.loss_time=2026-07-14T00:00:00Z",
+        "targets.coordinates=lonlat", "targets.areas=[{kind: gaussian, weight: 1, centre: [14.33, 44.615], "
+        "sigma: [150, 150], radius: 0}]", "targets.count=2000", "transport.D=0", "transport.drift_error=null",
+        "leeway.object=PIW-1", "leeway.wind=[0, 8]", f"control.duration={t}", f"control.write_interval={t}",
+        "mission.delay=3600"])
+    case = Case(c.path)
+    search = Search(case, effective_settings(case, None, []))
+    assert len(search.drift.times) == 2 and search.drift.times[-1] >= t  # the current's hourly times that span it
+    search.run(restart=True)
+    a, b = read_time(case.path, case.mesh, 0.0), read_time(case.path, case.mesh, t)
+    # east/north in the case frame: the UTM grid is turned by the meridian convergence (< 0.5 deg here)
+    d = b.arrays["xy"].mean(axis=0) - a.arrays["xy"].mean(axis=0)
+    from ergosearch.physics.sampler import FlowSampler
+    flux, _ = case.fluxes()
+    start = a.arrays["xy"].mean(axis=0)
+    u = FlowSampler(case.mesh, flux, case.flow_times()).velocity_c(np.array([start[0] + 1j * start[1]]), 0.0)[0]
+    assert abs(u - (0.037 - 0.014j)) < 0.01
+    expect = np.array([u.real * t, u.imag * t + north])
+    assert np.all(np.abs(d - expect) < 0.08 * np.linalg.norm(expect)), (d, expect)
+    areas, xy = case.mesh.cell_areas, case.mesh.cell_centres[:, :2]
+    c0 = (a.m * areas) @ xy / np.dot(a.m, areas)
+    c1 = (b.m * areas) @ xy / np.dot(b.m, areas)
+    assert np.all(np.abs(c1 - c0 - expect) < 0.08 * np.linalg.norm(expect)), (c1 - c0, expect)
