@@ -201,16 +201,13 @@ class LeewayEnsemble:
 
     def velocity(self, idx: np.ndarray, wind: np.ndarray) -> np.ndarray:
         """Leeway velocities (K,2) m/s of the objects `idx` in the wind (K,2) m/s (same frame)."""
-        wx, wy = wind[:, 0], wind[:, 1]
-        W = np.hypot(wx, wy)
-        th = np.arctan2(wx, wy)
+        W, th = _speed_azimuth(wind)
         o = self.obj
         ed, ec = self.eps_d[idx], self.eps_c[idx]
         off_c = self.cw_offset[idx]
         down = ((o.dw_slope + ed / 20.0) * W + o.dw_offset + ed / 2.0) / 100.0
         cross = ((self.cw_slope[idx] + ec / 20.0) * W + off_c + ec / 2.0) / 100.0
-        s, c = np.sin(th), np.cos(th)
-        return np.column_stack([down * s - cross * c, down * c + cross * s])
+        return _along_wind(down, cross, th)
 
     def jibe(self, dt: float, rng: np.random.Generator) -> None:
         """Jibes over dt s: each object flips its crosswind slope with probability 1 - exp(-rate dt)."""
@@ -231,9 +228,18 @@ class LeewayEnsemble:
 
 def mean_leeway(obj: LeewayClass, wind: np.ndarray, crosswind_factor: float = 1.0) -> np.ndarray:
     """The ensemble-mean leeway velocity (..., 2) m/s in the wind (..., 2) m/s (same frame)."""
-    wx, wy = wind[..., 0], wind[..., 1]
-    W = np.hypot(wx, wy)
-    th = np.arctan2(wx, wy)
+    W, th = _speed_azimuth(wind)
     down, cross = obj.mean_components(W, crosswind_factor)
+    return _along_wind(down, cross, th)
+
+
+def _speed_azimuth(wind: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Speed (m/s) and azimuth (rad, clockwise from +y) the wind (..., 2) blows toward."""
+    return np.hypot(wind[..., 0], wind[..., 1]), np.arctan2(wind[..., 0], wind[..., 1])
+
+
+def _along_wind(down: np.ndarray, cross: np.ndarray, th: np.ndarray) -> np.ndarray:
+    """(..., 2) velocity of downwind and crosswind speeds (m/s) for the wind's azimuth th (OpenDrift's
+    crosswind sign: + to the left of downwind)."""
     s, c = np.sin(th), np.cos(th)
     return np.stack([down * s - cross * c, down * c + cross * s], axis=-1)

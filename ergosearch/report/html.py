@@ -115,9 +115,13 @@ def _frame_times(times: list[float], n: int) -> list[float]:
     return [times[k] for k in pick]
 
 
-def _targets(run: Run, t: float, to_lonlat) -> list[list]:
-    """[lon, lat, status, detection time or None, agent or None] of every target at written time t."""
-    st = read_time(run.path, run.case.mesh, t) if t > 0 else read_start(run.path, run.case.mesh)
+def _state(run: Run, t: float):
+    """The state written at t (s): a time directory, or the run's start at t = 0 (None if not written)."""
+    return read_time(run.path, run.case.mesh, t) if t > 0 else read_start(run.path, run.case.mesh)
+
+
+def _targets(st, to_lonlat) -> list[list]:
+    """[lon, lat, status, detection time or None, agent or None] of every target of a state."""
     if st is None:
         return []
     z = st.arrays
@@ -142,16 +146,18 @@ def page_data(case_path: str | Path, max_frames: int = MAX_FRAMES, progress=None
     t_start = c.targets_time
     times = _frame_times([t for t in run.times if t >= t_start - 1e-9], max_frames)
     raster = _Raster(run)
-    fields = []
-    for k, t in enumerate(times):
+    states, fields = [], []
+    for k, t in enumerate(times):  # each written state read once: m and the targets
         say("m frames", k, len(times))
-        fields.append(c.m0 if t == 0 else read_time(run.path, c.mesh, t).m)
+        st = _state(run, t)
+        states.append(st)
+        fields.append(c.m0 if t == 0 else st.m)
     vmax = max(float(np.max(m)) for m in fields) or 1.0
     frames = []
-    for k, (t, m) in enumerate(zip(times, fields)):
+    for k, (t, m, st) in enumerate(zip(times, fields, states)):
         say("images", k, len(times))
         frames.append({"t": float(t), "clock": clock_text(float(t), c.epoch), "png": raster.png(m, vmax),
-                       "mass": float(np.dot(m, c.mesh.cell_areas)), "targets": _targets(run, t, to_lonlat),
+                       "mass": float(np.dot(m, c.mesh.cell_areas)), "targets": _targets(st, to_lonlat),
                        "eta": run.metric_at("eta", t), "kappa": run.metric_at("kappa", t)})
     land = shapely.difference(dom.outer, dom.water)
     base = run.base

@@ -25,13 +25,17 @@ import numpy as np
 
 from ergosearch.case.folder import Case
 from ergosearch.case.rules import domain_from_settings
+from ergosearch.case.settings import SettingsError
+from ergosearch.domain.epoch import seconds_since
 from ergosearch.io.cfcurrents import read_currents
+from ergosearch.io.opendrift import first_time
 from ergosearch.physics.currents import currents_on_mesh
 from ergosearch.physics.flow import interpolate_to_faces
-from ergosearch.physics.leeway import LeewayClass, jibe_rate, leeway_class, leeway_diffusion, mean_leeway
+from ergosearch.physics.leeway import (LeewayClass, LeewayEnsemble, jibe_rate, leeway_class, leeway_classes,
+                                       leeway_diffusion, mean_leeway)
 from ergosearch.physics.sampler import FlowSampler
 
-__all__ = ["Drift", "drift_of_run"]
+__all__ = ["Drift", "drift_of_run", "file_coefficients", "coefficients_born"]
 
 _TIME_TOL = 1e-6  # s
 
@@ -50,6 +54,16 @@ class Drift:
     D: float = 0.0
     mean_wind: float = 0.0
     jibe_probability: float = 0.0
+
+    def ensemble(self, n: int, rng: np.random.Generator, coef: dict | None, picked: np.ndarray | None
+                 ) -> LeewayEnsemble | None:
+        """The n targets' leeway coefficients: a drift model's own (coef, the particle each target is:
+        picked), else drawn with rng; None without a Leeway object."""
+        if self.obj is None:
+            return None
+        if coef is not None and picked is not None:
+            return LeewayEnsemble.from_particles(self.obj, coef, picked, self.jibe_probability)
+        return LeewayEnsemble.draw(self.obj, n, rng, self.jibe_probability)
 
     def deviation(self, ensemble, idx: np.ndarray, xy: np.ndarray, t: float) -> np.ndarray:
         """Each target's own leeway minus the mean (K,2) m/s at positions xy (K,2) m, time t s: what
@@ -128,3 +142,44 @@ def drift_of_run(case: Case, s: dict, t0: float, born: float | None = None) -> D
     D = leeway_diffusion(obj, speed, t0 - born, T - born, rate)
     return Drift(cur + np.stack(faces), union, obj, FlowSampler.from_cells(mesh, wind_u, union), factor, D, speed,
                  float(lw["jibe_probability"]))
+
+
+def file_coefficients(case: Case, s: dict) -> dict | None:
+    """The Leeway coefficients of an OpenDrift file's particles, when the run has a leeway object and
+    the file carries them (an OpenDrift Leeway run); SettingsError if they are of another class."""
+    if s["leeway"]["object"] is None or s["targets"]["source"] != "opendrift":
+        return None
+    coef = case.drift[0].particles.leeway
+    if coef is None:
+        return None
+    obj = leeway_class(s["leeway"]["object"])
+    where = case.layout.constant / s["targets"]["file"]
+    keys = list(leeway_classes())
+    if "object_type" in coef:  # OpenDrift numbers the classes of the same table from 1
+        kinds = {int(round(v)) for v in coef["object_type"]}
+        names = sorted(keys[k - 1] if 1 <= k <= len(keys) else f"number {k}" for k in kinds)
+        if names != [obj.key]:
+            raise SettingsError(f"{where}: its particles are Leeway objects of class {', '.join(names)}, not "
+                                f"{obj.key} (leeway.object); set leeway.object to the file's class")
+    tol = 1e-3  # the file stores float32
+    ok = (np.allclose(coef["dw_slope"], obj.dw_slope, atol=tol) and np.allclose(coef["dw_offset"], obj.dw_offset, atol=tol)
+          and np.all(np.isclose(np.abs(coef["cw_slope"]), abs(obj.cw_slope[0]), atol=tol)
+                     | np.isclose(np.abs(coef["cw_slope"]), abs(obj.cw_slope[1]), atol=tol)))
+    if not ok:
+        got = float(np.median(coef["dw_slope"]))
+        raise SettingsError(f"{where}: its particles are Leeway objects with a downwind slope of {got:g} % "
+                            f"(median), not all those of leeway.object {obj.key} ({obj.dw_slope:g} %); set "
+                            "leeway.object to the file's object class")
+    return coef
+
+
+def coefficients_born(case: Case, s: dict, coef: dict | None) -> float | None:
+    """When the targets' coefficients were drawn, s from the loss: an OpenDrift file's objects at
+    their seeding (the time minus their mean age, else the file's first time); None: at the targets'
+    time (drawn by the run)."""
+    if coef is None:
+        return None
+    t0 = case.targets_time
+    if "age" in coef:
+        return t0 - float(np.mean(coef["age"]))
+    return float(seconds_since(first_time(case.layout.constant / s["targets"]["file"]), case.epoch))

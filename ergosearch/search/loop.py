@@ -45,10 +45,8 @@ from ergosearch.physics.sensing import point_exposure
 from ergosearch.search.agents import Swarm, advance, heading_rate, wrap
 from ergosearch.search.avoidance import Avoidance
 from ergosearch.search.mission import Mission
-from ergosearch.domain.epoch import seconds_since
-from ergosearch.io.opendrift import first_time
-from ergosearch.physics.leeway import LeewayEnsemble, leeway_class, leeway_classes
-from ergosearch.search.drift import drift_of_run
+from ergosearch.physics.leeway import LeewayEnsemble
+from ergosearch.search.drift import coefficients_born, drift_of_run, file_coefficients
 from ergosearch.search.setup import (effective_settings, initial_targets, make_field, make_potential, pin_changes,
                                      pinned_setup, sensor_of, target_origin)
 from ergosearch.search.targets import Targets
@@ -92,8 +90,8 @@ class Search:
         self.domain = domain_from_settings(s, case.layout.constant)
         # the current (x flow.scale), and with a Leeway object the mean leeway in the wind
         # an OpenDrift Leeway file's particles bring their own coefficients (checked against leeway.object)
-        self.file_leeway = self._file_leeway(case, s)
-        self.drift = drift_of_run(case, s, case.targets_time, born=self._born(case))
+        self.file_leeway = file_coefficients(case, s)
+        self.drift = drift_of_run(case, s, case.targets_time, born=coefficients_born(case, s, self.file_leeway))
         # DT of the case (constant/transportProperties), unless this run's --set changes the set-up's D;
         # plus the spread of the leeway coefficients
         self.D_setup = run_diffusion(case.settings, case.D, s)
@@ -134,56 +132,11 @@ class Search:
         self.prng = np.random.default_rng([int(s["targets"]["seed"]), 1])
         self.lrng = np.random.default_rng([int(s["targets"]["seed"]), 2])  # the leeway's: coefficients, jibes
         self.targets, picked = initial_targets(self.case, s, self.domain, self.rng, self.targets_from)
-        self.leeway = None
-        if self.drift.obj is not None and self.file_leeway is not None and picked is not None:
-            self.leeway = LeewayEnsemble.from_particles(self.drift.obj, self.file_leeway, picked,
-                                                        self.drift.jibe_probability)
-        elif self.drift.obj is not None:
-            self.leeway = LeewayEnsemble.draw(self.drift.obj, len(self.targets), self.lrng, self.drift.jibe_probability)
+        self.leeway = self.drift.ensemble(len(self.targets), self.lrng, self.file_leeway, picked)
         self.swarm = Swarm.at(self.n_agents, self.mission.base)
         self.avoid.start(np.zeros(0), np.zeros(0), np.zeros(0))
         self.mission.reset()
         self.mission.update(self.k, self.t, self.swarm)
-
-    @staticmethod
-    def _file_leeway(case: Case, s: dict) -> dict | None:
-        """The Leeway coefficients of an OpenDrift file's particles, when the run has a leeway object and
-        the file carries them (an OpenDrift Leeway run); SettingsError if they are of another class."""
-        if s["leeway"]["object"] is None or s["targets"]["source"] != "opendrift":
-            return None
-        coef = case.drift[0].particles.leeway
-        if coef is None:
-            return None
-        obj = leeway_class(s["leeway"]["object"])
-        where = case.layout.constant / s["targets"]["file"]
-        keys = list(leeway_classes())
-        if "object_type" in coef:  # OpenDrift numbers the classes of the same table from 1
-            kinds = {int(round(v)) for v in coef["object_type"]}
-            names = sorted(keys[k - 1] if 1 <= k <= len(keys) else f"number {k}" for k in kinds)
-            if names != [obj.key]:
-                raise SettingsError(f"{where}: its particles are Leeway objects of class {', '.join(names)}, not "
-                                    f"{obj.key} (leeway.object); set leeway.object to the file's class")
-        tol = 1e-3  # the file stores float32
-        ok = (np.allclose(coef["dw_slope"], obj.dw_slope, atol=tol) and np.allclose(coef["dw_offset"], obj.dw_offset, atol=tol)
-              and np.all(np.isclose(np.abs(coef["cw_slope"]), abs(obj.cw_slope[0]), atol=tol)
-                         | np.isclose(np.abs(coef["cw_slope"]), abs(obj.cw_slope[1]), atol=tol)))
-        if not ok:
-            got = float(np.median(coef["dw_slope"]))
-            raise SettingsError(f"{where}: its particles are Leeway objects with a downwind slope of {got:g} % "
-                                f"(median), not all those of leeway.object {obj.key} ({obj.dw_slope:g} %); set "
-                                "leeway.object to the file's object class")
-        return coef
-
-    def _born(self, case: Case) -> float | None:
-        """When the targets' coefficients were drawn, s from the loss: an OpenDrift file's objects at
-        their seeding (the time minus their mean age, else the file's first time); None: at the targets'
-        time (drawn by the run)."""
-        if self.file_leeway is None:
-            return None
-        t0 = case.targets_time
-        if "age" in self.file_leeway:
-            return t0 - float(np.mean(self.file_leeway["age"]))
-        return float(seconds_since(first_time(case.layout.constant / self.s["targets"]["file"]), case.epoch))
 
     def _start_budget(self) -> MassBudget:
         """The budget at the start: m0's integral in the domain; with OpenDrift particles also their
