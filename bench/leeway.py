@@ -3,7 +3,10 @@
 water (PIW-1) in still water and a steady 10 m/s wind toward the north, 20 000 targets in a 40 km
 square, 6 h; the targets' and m's mean drift and spread against the ensemble moments of the Leeway
 equations with the published coefficients (physics.leeway.LeewayClass.displacement_moments; the
-test derives the same numbers independently, tests/search/test_leeway_drift.py).
+test derives the same numbers independently, tests/search/test_leeway_drift.py); and the file of the real
+OpenDrift Leeway model in tests/data/opendrift/ (2000 PIW-1 objects, the same wind, a 0.1 m/s current):
+its ensemble's statistics after 6 h on the WGS84 ellipsoid, and how far from OpenDrift's positions
+ergosearch's equations put the objects that kept their side (tests/io/test_opendrift_leeway_file.py).
 
     .venv/bin/python bench/leeway.py        (about 10 s)
 """
@@ -16,11 +19,13 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+import pyproj
+import xarray as xr
 
 from ergosearch.case.builder import build_case
 from ergosearch.case.folder import Case
 from ergosearch.case.output import read_time
-from ergosearch.physics.leeway import jibe_rate, leeway_class
+from ergosearch.physics.leeway import LeewayEnsemble, jibe_rate, leeway_class
 from ergosearch.search.loop import Search, effective_settings
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -32,6 +37,37 @@ SCENARIO = ["domain.size=[40000, 40000]", "domain.obstacles=[]", "mesh.fvm_cell_
             "agents.sensor={kind: gaussian, mu: 0.8, sigma: 30, radius: 30}", "control.dt=60",
             f"control.duration={T}", f"control.write_interval={T}", f"mission.delay={T}", "transport.D=0",
             "leeway.object=PIW-1", f"leeway.wind=[0, {WIND}]"]
+
+
+OPENDRIFT_FILE = ROOT / "tests/data/opendrift/leeway_piw1.nc"
+LON0, LAT0 = 14.33, 44.64  # its seeding point
+
+
+def opendrift_comparison() -> dict:
+    """The real OpenDrift file's 6 h statistics (m on the ellipsoid) and ergosearch's miss per object."""
+    geod = pyproj.Geod(ellps="WGS84")
+    with xr.open_dataset(OPENDRIFT_FILE) as ds:
+        lon, lat = ds.lon.values.astype(float), ds.lat.values.astype(float)
+        slope = ds.crosswind_slope.values.astype(float)
+        coef = {k: ds[v].values[:, 0].astype(float) for k, v in (
+            ("eps_d", "downwind_eps"), ("eps_c", "crosswind_eps"), ("cw_slope", "crosswind_slope"),
+            ("cw_offset", "crosswind_offset"), ("side", "orientation"))}
+        version = str(ds.attrs.get("opendrift_version", "?"))
+    n = len(lon)
+    end_lon, end_lat = lon[:, -1], lat[:, -1]
+    dy = geod.inv(np.full(n, LON0), np.full(n, LAT0), np.full(n, LON0), end_lat)[2] * np.sign(end_lat - LAT0)
+    dx = geod.inv(np.full(n, LON0), end_lat, end_lon, end_lat)[2] * np.sign(end_lon - LON0)
+    steady = np.all(slope == slope[:, :1], axis=1)
+    ens = LeewayEnsemble.from_particles(leeway_class("PIW-1"), coef, np.arange(n), 0.04)
+    v = ens.velocity(np.arange(n), np.tile([0.0, WIND], (n, 1))) + np.array([0.1, 0.0])
+    de, dn = T * v[:, 0], T * v[:, 1]
+    elon, elat, _ = geod.fwd(np.full(n, LON0), np.full(n, LAT0), np.degrees(np.arctan2(de, dn)), np.hypot(de, dn))
+    miss = geod.inv(elon, elat, end_lon, end_lat)[2][steady]
+    return {"file": str(OPENDRIFT_FILE.relative_to(ROOT)), "opendrift_version": version, "objects": n,
+            "mean_downwind_m": float(dy.mean()), "mean_east_m": float(dx.mean()),
+            "std_downwind_m": float(dy.std()), "std_crosswind_m": float(dx.std()),
+            "objects_that_kept_their_side": int(steady.sum()),
+            "ergosearch_miss_median_m": float(np.median(miss)), "ergosearch_miss_p95_m": float(np.percentile(miss, 95))}
 
 
 def main() -> None:
@@ -63,6 +99,7 @@ def main() -> None:
                   "std_mean_axis_growth_m": float(np.mean(v1 - v0)) ** 0.5,
                   "expected_std_mean_axis_m": (0.5 * (var_d + var_c)) ** 0.5},
             "leeway_D_m2_per_s": search.D,
+            "opendrift": opendrift_comparison(),
             "command": "python bench/leeway.py",
         }
     dest = ROOT / "bench/results/leeway.json"
