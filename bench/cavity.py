@@ -31,7 +31,7 @@ def run_one(job: tuple[str, str, str, int]) -> dict:
     from ergosearch.case.folder import Case
     from ergosearch.case.output import read_csv
     from ergosearch.search.loop import Search
-    from ergosearch.search.setup import effective_settings
+    from ergosearch.search.runsetup import effective_settings
 
     base, method, potential, seed = job
     path = Path(base).parent / f"{method}-{potential}-s{seed}"

@@ -42,7 +42,7 @@ setup = time.perf_counter() - t0
 summary = search.run(restart=True)
 wall = time.perf_counter() - t0
 tm = read_csv(c.layout.timing)
-tr = search.m_field.transport
+tr = search.estimator.field.transport
 steps = sys.argv[2].split(",")
 print(json.dumps({"setup_s": setup, "wall_s": wall, "steps": summary.steps, "T": summary.time, "eta": summary.eta,
                   "kappa": summary.kappa, "cells": c.mesh.n_cells, "peak_mb": peak_mb(),
@@ -91,13 +91,13 @@ c = Case(sys.argv[1])
 search = Search(c, effective_settings(c, None, ["mission.delay=0"]))
 search.reset()
 log = ClearanceAudit(search)
-n = search.n_agents
+n = search.setup.n_agents
 steps = int(sys.argv[2])
 per = {k: [] for k in COMPONENTS}
 timed = 0
 for k in range(steps):
     before = log.before()
-    secs = search.step()
+    secs = search.step()[1:]
     log.after(before)
     if int(search.mission.flight.astype(bool).sum()) == n:  # all airborne: the swarm's full step
         for name, v in zip(COMPONENTS, secs):

@@ -101,7 +101,7 @@ def run_one(job: tuple[str, str, str, int, list[str]]) -> dict:
     configure()
     from ergosearch.case.folder import Case
     from ergosearch.search.loop import Search
-    from ergosearch.search.setup import effective_settings
+    from ergosearch.search.runsetup import effective_settings
 
     root, layout, comp, seed, sets = job
     base = Path(root) / layout / "base"

@@ -22,15 +22,15 @@ def bench_step(repeat: int, work: Path) -> list[dict]:
     search.reset()
     for _ in range(20):  # warm-up: compiled kernels, caches; all 5 agents take off meanwhile
         search.step()
-    assert int(search.mission.flight.astype(bool).sum()) == search.n_agents
+    assert int(search.mission.flight.astype(bool).sum()) == search.setup.n_agents
     per = {k: [] for k in COMPONENTS}
     for _ in range(max(50, 20 * repeat)):
-        for k, v in zip(COMPONENTS, search.step()):
+        for k, v in zip(COMPONENTS, search.step()[1:]):
             per[k].append(v)
     rows = [{"name": f"control step on unije: {k}", "seconds": per[k],
              "target_s": 0.020 if k == "total" else None} for k in COMPONENTS]
-    rows[-1]["realtime_factor"] = search.dt / statistics.median(per["total"])
-    ch = search.m_field.transport.choice  # how often the transport ran in numba's threads
+    rows[-1]["realtime_factor"] = search.setup.steps.dt / statistics.median(per["total"])
+    ch = search.estimator.field.transport.choice  # how often the transport ran in numba's threads
     rows[-1]["transport_parallel_share"] = ch.parallel_calls / max(1, ch.parallel_calls + ch.serial_calls)
     return rows
 

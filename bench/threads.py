@@ -52,10 +52,10 @@ for _ in range(20):
     search.step()
 per = {k: [] for k in COMPONENTS}
 for _ in range(int(sys.argv[2])):
-    for k, v in zip(COMPONENTS, search.step()):
+    for k, v in zip(COMPONENTS, search.step()[1:]):
         per[k].append(v)
 import numba
-ch = search.m_field.transport.choice
+ch = search.estimator.field.transport.choice
 print(json.dumps({k: statistics.median(v) for k, v in per.items()} | {"layer": numba.threading_layer(),
       "threads": ch.n_threads, "parallel_share": ch.parallel_calls / max(1, ch.parallel_calls + ch.serial_calls)}))
 """

@@ -33,23 +33,23 @@ def main() -> None:
     if search.s["control"]["method"] == "static":
         raise SystemExit("the case's method is static: nothing is transported")
     xy, area = c.mesh.cell_centres[:, :2], c.mesh.cell_areas
-    x0, y0, x1, y1 = search.domain.water.bounds
+    x0, y0, x1, y1 = search.setup.domain.water.bounds
     bins = [np.linspace(x0, x1, args.boxes + 1), np.linspace(y0, y1, args.boxes + 1)]
 
     def tv(m: np.ndarray) -> float:
         hm = np.histogram2d(xy[:, 0], xy[:, 1], bins=bins, weights=m * area)[0]
-        ht = np.histogram2d(search.targets.xy[:, 0], search.targets.xy[:, 1], bins=bins)[0]
+        ht = np.histogram2d(search.world.targets.xy[:, 0], search.world.targets.xy[:, 1], bins=bins)[0]
         return 0.5 * float(np.abs(hm / hm.sum() - ht / max(ht.sum(), 1)).sum())
 
     rng = np.random.default_rng(7)
-    m, t, dt = search.m.copy(), search.t, search.dt
+    m, t, dt = search.m.copy(), search.t, search.setup.steps.dt
     prng = np.random.default_rng(8)
     print(f"t = {t:g} s: TV(m, targets) = {tv(m):.4f}")
     k, every = 0, max(1, int(round(args.T / dt / 6)))
     while t < args.T - 1e-9:
-        search.m_field.advance(t, dt, prng)  # the run's own scheme (weno5, linear or particles)
-        m = search.m_field.field()
-        search.targets.advect(search.sampler, t, dt, rng, search.sigma)
+        search.estimator.field.advance(t, dt, prng)  # the run's own scheme (weno5, linear or particles)
+        m = search.estimator.field.field()
+        search.world.targets.advect(search.sampler, t, dt, rng, search.sigma)
         t += dt
         k += 1
         if k % every == 0 or t >= args.T - 1e-9:

@@ -13,8 +13,8 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from ergosearch.io.foamio import CaseFileError
-from ergosearch.case.settings import SettingsError
+from ergosearch.domain.terms import CaseFileError
+from ergosearch.domain.terms import SettingsError
 
 app = typer.Typer(
     add_completion=False,
@@ -113,11 +113,11 @@ def init(
     console.print(table)
 
 
-def _leeway_note(drift) -> str:
-    if drift.obj is None:
+def _leeway_note(forcing) -> str:
+    if forcing.obj is None:
         return ""
-    return (f"; leeway {drift.obj.key} ({drift.obj.description.lstrip('>')}), mean wind {drift.mean_wind:.3g} m/s, "
-            f"its spread adds D = {drift.D:.4g} m^2/s, {len(drift.times)} drift snapshot(s)")
+    return (f"; leeway {forcing.obj.key} ({forcing.obj.description.lstrip('>')}), mean wind "
+            f"{forcing.mean_wind:.3g} m/s, {len(forcing.times)} drift snapshot(s)")
 
 
 def _area(a: float) -> str:
@@ -136,6 +136,7 @@ def run(
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     from ergosearch.case.folder import Case
+    from ergosearch.products import write_run_products
     from ergosearch.search.loop import Search, effective_settings
 
     with _bad_input(case):
@@ -144,10 +145,10 @@ def run(
         _ = c.mesh, c.m0, c.D
         flux, rep = c.fluxes()
         search = Search(c, s)
-        console.print(f"case {case}: {c.mesh.n_cells:,} cells, {len(flux)} flow snapshot(s), D = {search.D:g} m^2/s"
-                      f"{'' if search.D_setup == c.D else f' (set for this run; the case has {c.D:g})'}, "
-                      f"method {s['control']['method']}; fluxes: {rep}; targets: {search.targets_note}"
-                      f"{_leeway_note(search.drift)}", markup=False)
+        su = search.setup
+        console.print(f"case {case}: {c.mesh.n_cells:,} cells, {len(flux)} flow snapshot(s), "
+                      f"{su.diffusion.describe()}, method {su.method}; fluxes: {rep}; targets: {su.targets_note}"
+                      f"{_leeway_note(su.forcing)}", markup=False)
     columns = (TextColumn("[progress.description]{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
                TimeElapsedColumn(), TimeRemainingColumn())
     with _bad_input(case):
@@ -156,9 +157,10 @@ def run(
 
             def on_step(k: int, n: int, row: list) -> None:
                 if k % 10 == 0 or k == n:
-                    progress.update(task, completed=k, info=f"t={row[0]:.6g} s  eta={row[1]:.4f}  kappa={row[2]:.4f}")
+                    progress.update(task, completed=k, info=f"t={row.time:.6g} s  eta={row.eta:.4f}  "
+                                                                f"kappa={row.kappa:.4f}")
 
-            summary = search.run(restart=restart, on_step=on_step)
+            summary = search.run(restart=restart, on_step=on_step, products=write_run_products)
     table = Table(title=f"search {case}", show_header=False)
     if summary.resumed_from is not None:
         table.add_row("resumed from", f"t = {summary.resumed_from:g} s")
@@ -212,7 +214,7 @@ def report(
             one = Run(cases[0])
             one.select_time(time)  # bad input fails here, before any progress display
             if html:
-                from ergosearch.case.exports import geographic_case
+                from ergosearch.products.exports import geographic_case
 
                 geographic_case(cases[0])  # a page on a map needs a position on Earth
             with Progress(TextColumn("[progress.description]{task.description}"), BarColumn(),
@@ -268,9 +270,9 @@ def export(
     """Real data out: the agents' tracks per flight as GeoJSON (lon/lat), m as CF-netCDF on a lon/lat grid, and
     flight plans per UAV and flight (QGroundControl .plan, MAVLink waypoints, KML with times, GPX).
     A finished run writes both itself; this writes them for any run, also an unfinished one."""
-    from ergosearch.case.exports import write_m_netcdf, write_trajectories_geojson
+    from ergosearch.products.exports import write_m_netcdf, write_trajectories_geojson
     from ergosearch.case.lock import CaseLock
-    from ergosearch.case.plans import write_flight_plans
+    from ergosearch.products.plans import write_flight_plans
 
     with _bad_input(case):
         with CaseLock(case, "export"):

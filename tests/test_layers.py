@@ -13,8 +13,8 @@ import pytest
 
 PKG = Path(__file__).resolve().parents[1] / "ergosearch"
 # rank of each layer: a module may import from a lower rank, or from its own subpackage
-LAYERS = {"runtime": 0, "domain": 0, "io": 1, "mesh": 2, "physics": 3, "case": 4, "search": 5, "report": 6,
-          "sweep": 6, "docs": 7, "cli": 7}
+LAYERS = {"runtime": 0, "domain": 0, "io": 1, "mesh": 2, "physics": 3, "case": 4, "search": 5, "products": 6, "report": 7,
+          "sweep": 7, "docs": 8, "cli": 8}
 MAX_LINES = 500
 
 

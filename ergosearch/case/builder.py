@@ -16,8 +16,8 @@ from typing import Callable
 import numpy as np
 
 from ergosearch.case import settings as settings_mod
-from ergosearch.case.settings import SettingsError
-from ergosearch.case.drift import IN_WATER, drift_start, loss_epoch, target_bandwidth, target_epoch
+from ergosearch.domain.terms import SettingsError
+from ergosearch.case.trajectory import IN_WATER, drift_start, loss_epoch, target_bandwidth, target_epoch
 from ergosearch.case.folder import Case
 from ergosearch.case.foamfiles import DIM_M, DIM_U, boundary_m, boundary_u, write_system, write_transport
 from ergosearch.case.lock import CaseLock
@@ -27,7 +27,8 @@ from ergosearch.case.templates import SHIPPED_FLOW_NOTE, shipped_flow, template_
 from ergosearch.domain.areas import initial_density
 from ergosearch.domain.epoch import iso, seconds_since
 from ergosearch.io.cfcurrents import read_currents
-from ergosearch.io.foamio import CaseFileError, write_field
+from ergosearch.domain.terms import CaseFileError
+from ergosearch.io.foamio import write_field
 from ergosearch.io.opendrift import kde_density
 from ergosearch.mesh.femmesh import triangulate, write_msh
 from ergosearch.mesh.fvmesh import structured_mesh, write_polymesh

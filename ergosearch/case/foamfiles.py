@@ -10,7 +10,8 @@ from pathlib import Path
 from foamlib import FoamFile
 
 from ergosearch.case.layout import CaseLayout
-from ergosearch.io.foamio import CaseFileError, read_dict, write_dict
+from ergosearch.domain.terms import CaseFileError
+from ergosearch.io.foamio import read_dict, write_dict
 from ergosearch.mesh.fvmesh import FvMesh
 
 __all__ = ["DIM_M", "DIM_U", "DIM_DT", "boundary_m", "boundary_u", "control_times", "check_control_dict", "write_system",

@@ -12,12 +12,13 @@ from pathlib import Path
 import numpy as np
 
 from ergosearch.case import settings as settings_mod
-from ergosearch.case.drift import DriftStart, drift_start, target_epoch
+from ergosearch.case.trajectory import DriftStart, drift_start, target_epoch
 from ergosearch.case.layout import CaseLayout
 from ergosearch.case.rules import domain_from_settings
-from ergosearch.case.settings import SettingsError
+from ergosearch.domain.terms import SettingsError
 from ergosearch.domain.epoch import seconds_since, to_datetime64
-from ergosearch.io.foamio import CaseFileError, read_dict, read_field
+from ergosearch.domain.terms import CaseFileError
+from ergosearch.io.foamio import read_dict, read_field
 from ergosearch.io.opendrift import first_time
 from ergosearch.mesh.femmesh import FemMesh, read_msh
 from ergosearch.mesh.fvmesh import FvMesh, read_polymesh
@@ -119,7 +120,7 @@ class Case:
         return to_datetime64(lt) if lt is not None else None
 
     @cached_property
-    def drift(self) -> tuple[DriftStart, float]:
+    def trajectory_start(self) -> tuple[DriftStart, float]:
         """Where the OpenDrift particles are at the targets' time (targets.source opendrift), and that
         time in s from the loss. m0 (0/m) is the density of those in the water; the search's targets
         are drawn from all of them (`target_positions`)."""
@@ -136,16 +137,16 @@ class Case:
     def targets_time(self) -> float:
         """When m0 and the targets hold, s from the loss: 0 for target areas; for an OpenDrift file the
         time its particles are taken at (targets.time, else mission.delay: the search start)."""
-        return self.drift[1] if self.settings["targets"]["source"] == "opendrift" else 0.0
+        return self.trajectory_start[1] if self.settings["targets"]["source"] == "opendrift" else 0.0
 
     def target_positions(self, n: int | None = None, rng: np.random.Generator | None = None
                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Start positions (n,2) m of the simulated targets from the OpenDrift particles seeded at
-        `targets_time`, where each is (n,) (case.drift.IN_WATER, OUTSIDE or ASHORE) and which particle
-        it is (n,) (an index into `drift[0]`): all of them when n is None; else n of them, drawn with
+        `targets_time`, where each is (n,) (case.trajectory.IN_WATER, OUTSIDE or ASHORE) and which particle
+        it is (n,) (an index into `trajectory_start[0]`): all of them when n is None; else n of them, drawn with
         `rng` (default seeded by targets.seed) without replacement, or every particle and the rest with
         replacement when n exceeds their number."""
-        d = self.drift[0]
+        d = self.trajectory_start[0]
         k = len(d.xy)
         if n is None:
             pick = np.arange(k)

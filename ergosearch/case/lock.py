@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 from ergosearch.case.layout import CaseLayout
-from ergosearch.io.foamio import CaseFileError
+from ergosearch.domain.terms import CaseFileError
 
 __all__ = ["CaseBusy", "CaseLock"]
 

@@ -22,15 +22,14 @@ import numpy as np
 
 from ergosearch.case.foamfiles import DIM_M, boundary_m
 from ergosearch.case.layout import CaseLayout, time_name
-from ergosearch.io.foamio import CaseFileError, read_field, write_field
+from ergosearch.domain.terms import CaseFileError
+from ergosearch.domain.terms import DETECTED, TARGETS
+from ergosearch.io.foamio import read_field, write_field
 from ergosearch.mesh.fvmesh import FvMesh
 
-__all__ = ["METRICS", "AGENTS", "TIMING", "CsvLog", "TimeState", "write_time", "write_start", "written_times",
+__all__ = ["CsvLog", "TimeState", "write_time", "write_start", "written_times",
            "latest_time", "covered_until", "read_csv", "last_time", "read_time", "read_start", "clear_after", "write_targets"]
 
-METRICS = ["time", "eta", "kappa", "detected", "outflow", "stranded", "remaining", "targets_out", "flying"]
-AGENTS = ["time", "agent", "x", "y", "theta", "omega", "flight"]
-TIMING = ["time", "potential", "avoidance", "sensing", "transport", "targets", "total"]
 
 
 class CsvLog:
@@ -274,9 +273,9 @@ def write_targets(path: Path, xy: np.ndarray, status: np.ndarray, t_detect: np.n
     tmp = path.with_suffix(".tmp")
     with tmp.open("w", newline="") as f:
         w = csv.writer(f, lineterminator="\n")
-        w.writerow(["id", "x", "y", "detected", "time", "agent", "status"])
+        w.writerow(TARGETS)
         for i in range(len(xy)):
-            det = int(status[i] == 1)
+            det = int(status[i] == DETECTED)
             w.writerow([i, repr(float(xy[i, 0])), repr(float(xy[i, 1])), det,
                         repr(float(t_detect[i])) if det else "", int(agent[i]) if det else "", int(status[i])])
     tmp.replace(path)

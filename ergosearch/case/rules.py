@@ -1,6 +1,6 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Rules derived from the set-up, each in one place: the water domain, the target areas in metres,
-the diffusion D a case and a run use, and the mission's base.
+the diffusion D of a set-up, and the mission's base.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import shapely
 from ergosearch.domain.geojson import area_from_mapping
 from ergosearch.domain.geometry import Domain, Projection, geojson_domain, rectangle_domain
 
-__all__ = ["domain_from_settings", "areas_in_metres", "diffusion", "run_diffusion", "resolve_base", "default_base",
+__all__ = ["domain_from_settings", "areas_in_metres", "diffusion", "resolve_base", "default_base",
            "mission_base", "takes_off_from_base"]
 
 
@@ -54,13 +54,6 @@ def diffusion(s: dict) -> float:
     if de is not None:
         return float(de["e"]) ** 2 / (2.0 * float(de["t"]))
     return 0.0
-
-
-def run_diffusion(case_settings: dict, case_D: float, run_settings: dict) -> float:
-    """The D (m^2/s) a run uses: the case's DT (transportProperties, `case_D`), unless the run's
-    set-up (its --set) asks for another D or drift error than the case's own set-up."""
-    d = diffusion(run_settings)
-    return d if d != diffusion(case_settings) else case_D
 
 
 def resolve_base(base: list[float] | None, domain: Domain, lonlat: bool, coast_tolerance: float,

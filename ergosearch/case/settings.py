@@ -19,14 +19,11 @@ import yaml
 
 from ergosearch.case.schema import SCHEMA, Items, Key
 from ergosearch.domain.epoch import parse_iso
+from ergosearch.domain.terms import SettingsError
 from ergosearch.domain.units import to_si
 from ergosearch.physics.leeway import leeway_class
 
 __all__ = ["SettingsError", "Key", "Items", "SCHEMA", "load", "validate", "apply_overrides", "dump", "keys_table"]
-
-
-class SettingsError(ValueError):
-    """An invalid search set-up; the message names the file and the key."""
 
 
 def _describe(key: Key) -> str:

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from ergosearch.case.settings import SettingsError
+from ergosearch.domain.terms import SettingsError
 
 __all__ = ["TEMPLATES", "template_dir", "template_settings", "shipped_flow", "SHIPPED_FLOW", "SHIPPED_FLOW_NOTE"]
 

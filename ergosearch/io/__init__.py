@@ -2,7 +2,8 @@
 OpenDrift/Leeway trajectory files."""
 
 from ergosearch.io.cfcurrents import CurrentGrid, read_currents
-from ergosearch.io.foamio import CaseFileError, read_dict, read_field, write_dict, write_field
+from ergosearch.domain.terms import CaseFileError
+from ergosearch.io.foamio import read_dict, read_field, write_dict, write_field
 from ergosearch.io.opendrift import DriftParticles, read_particles
 
 __all__ = ["CaseFileError", "read_dict", "read_field", "write_dict", "write_field", "CurrentGrid", "read_currents",

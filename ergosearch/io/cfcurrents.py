@@ -36,7 +36,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ergosearch.domain.epoch import iso
-from ergosearch.io.foamio import CaseFileError
+from ergosearch.domain.terms import CaseFileError
 from ergosearch.io.netcdf import open_netcdf
 
 __all__ = ["CurrentGrid", "read_currents", "sample_grid", "EAST_NAMES", "NORTH_NAMES", "PAIR_NAMES", "TIME_TOL",

@@ -13,6 +13,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from ergosearch.domain.terms import CaseFileError
 from foamlib import FoamFieldFile, FoamFile
 
 __all__ = [
@@ -26,10 +28,6 @@ __all__ = [
 ]
 
 _AMBIGUOUS_LENGTHS = (3, 6, 9)
-
-
-class CaseFileError(ValueError):
-    """A case file is missing, malformed or inconsistent; the message names the file."""
 
 
 def _header(fmt: str, cls: str, obj: str, location: str | None = None, note: str | None = None) -> dict:

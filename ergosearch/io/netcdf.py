@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ergosearch.io.foamio import CaseFileError
+from ergosearch.domain.terms import CaseFileError
 
 __all__ = ["open_netcdf"]
 

@@ -31,7 +31,7 @@ import shapely
 from scipy.spatial import cKDTree
 
 from ergosearch.domain.epoch import iso, seconds_since
-from ergosearch.io.foamio import CaseFileError
+from ergosearch.domain.terms import CaseFileError
 from ergosearch.io.netcdf import open_netcdf
 from ergosearch.domain.geometry import Domain
 

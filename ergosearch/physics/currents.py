@@ -23,7 +23,7 @@ import numpy as np
 from ergosearch.domain.epoch import iso, seconds_since
 from ergosearch.domain.geometry import Projection
 from ergosearch.io.cfcurrents import TIME_TOL, CurrentGrid, sample_grid
-from ergosearch.io.foamio import CaseFileError
+from ergosearch.domain.terms import CaseFileError
 from ergosearch.mesh.femmesh import FemMesh
 from ergosearch.physics.flow import Projector, cell_velocity, interpolate_to_faces, mean_speed, project, uniform_flux
 from ergosearch.mesh.fvmesh import FvMesh

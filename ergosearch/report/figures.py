@@ -20,9 +20,8 @@ from matplotlib.patches import PathPatch  # noqa: E402
 from matplotlib.path import Path as MplPath  # noqa: E402
 from matplotlib.font_manager import FontProperties  # noqa: E402
 from matplotlib.ticker import FuncFormatter, MaxNLocator  # noqa: E402
-from ergosearch.case.exports import clock_text  # noqa: E402
-from ergosearch.case.rules import run_diffusion  # noqa: E402
-from ergosearch.report.run import COMPONENTS  # noqa: E402
+from ergosearch.products.exports import clock_text  # noqa: E402
+from ergosearch.domain.terms import COMPONENTS, DETECTED, LEFT, STRANDED, WATER  # noqa: E402
 
 if TYPE_CHECKING:
     from ergosearch.report.run import Frame, Run
@@ -128,8 +127,8 @@ def labels(runs: list[Run]) -> list[str]:
     (flow scale, D)."""
     out = []
     scales = {float(r.settings["flow"]["scale"]) for r in runs}
-    def used_d(r: Run) -> float:  # as the run chose it: its --set D, else the case's DT
-        return run_diffusion(r.case.settings, r.case.D, r.settings)
+    def used_d(r: Run) -> float:  # as the run had it: its --set D or the case's DT, and the leeway's
+        return r.D
 
     ds = {used_d(r) for r in runs}
     for r in runs:
@@ -207,18 +206,18 @@ def domain_figure(run: Run, frame: Frame, fig: Figure | None = None) -> Figure:
 
     if frame.targets_xy is not None and len(frame.targets_xy):
         st = frame.targets_status
-        water = st == 0
-        det = st == 1
+        water = st == WATER
+        det = st == DETECTED
         ax.scatter(*frame.targets_xy[water].T, s=3, c="k", lw=0, zorder=5)
         ax.scatter(*frame.targets_xy[det].T, s=14, marker="x", c="#2ca02c", lw=0.9, zorder=5)
         handles += [Line2D([], [], ls="", marker="o", ms=2.5, c="k", label=f"targets not detected ({water.sum()})"),
                     Line2D([], [], ls="", marker="x", ms=5, c="#2ca02c", label=f"detected ({det.sum()})")]
-        ashore = st == 3
+        ashore = st == STRANDED
         if ashore.any():
             ax.scatter(*frame.targets_xy[ashore].T, s=6, marker="s", c="#b5651d", lw=0, zorder=5)
             handles.append(Line2D([], [], ls="", marker="s", ms=3, c="#b5651d", label=f"stranded ({ashore.sum()})"))
-        if (st == 2).any():
-            handles.append(Line2D([], [], ls="", label=f"left the domain ({(st == 2).sum()})"))
+        if (st == LEFT).any():
+            handles.append(Line2D([], [], ls="", label=f"left the domain ({(st == LEFT).sum()})"))
 
     for i, track in enumerate(frame.tracks):
         col = AGENT_COLOURS[i % len(AGENT_COLOURS)]

@@ -31,7 +31,8 @@ from matplotlib import colormaps
 from matplotlib.image import imsave
 from scipy.spatial import cKDTree
 
-from ergosearch.case.exports import COORD_DECIMALS, atomic_write, clock_text, geographic_case, trajectories
+from ergosearch.domain.terms import DETECTED
+from ergosearch.products.exports import COORD_DECIMALS, atomic_write, clock_text, geographic_case, trajectories
 from ergosearch.case.output import read_start, read_time
 from ergosearch.report.run import Run
 
@@ -129,7 +130,7 @@ def _targets(st, to_lonlat) -> list[list]:
     out = []
     for i in range(len(lon)):
         s = int(z["status"][i])
-        found = s == 1
+        found = s == DETECTED
         out.append([round(float(lon[i]), 6), round(float(lat[i]), 6), s,
                     float(z["t_detect"][i]) if found else None, int(z["agent"][i]) if found else None])
     return out
@@ -165,7 +166,7 @@ def page_data(case_path: str | Path, max_frames: int = MAX_FRAMES, progress=None
     step = max(1, len(met["time"]) // 400)  # the eta/kappa curve: at most ~400 points
     return {
         "name": c.settings["name"], "case": str(c.path), "loss_time": c.settings["mission"]["loss_time"],
-        "bounds": raster.bounds, "vmax": vmax, "decades": DECADES, "frames": frames,
+        "detected": DETECTED, "bounds": raster.bounds, "vmax": vmax, "decades": DECADES, "frames": frames,
         "land": {"type": "Feature", "properties": {"name": "land"}, "geometry": _geo(land, to_lonlat)},
         "box": {"type": "Feature", "properties": {"name": "search box"},
                 "geometry": _geo(shapely.LineString(dom.outer.exterior.coords), to_lonlat)},
@@ -284,9 +285,9 @@ _PAGE_JS = r"""
     const g = layers['targets'];
     g.clearLayers();
     for (const p of fr.targets) {
-      const m = L.circleMarker([p[1], p[0]], {radius: p[2] === 1 ? 4 : 2, color: COLOUR[p[2]], weight: 1,
+      const m = L.circleMarker([p[1], p[0]], {radius: p[2] === DATA.detected ? 4 : 2, color: COLOUR[p[2]], weight: 1,
         fillOpacity: 0.9});
-      if (p[2] === 1) m.bindPopup('found at t = ' + p[3] + ' s by UAV ' + (p[4] + 1));
+      if (p[2] === DATA.detected) m.bindPopup('found at t = ' + p[3] + ' s by UAV ' + (p[4] + 1));
       g.addLayer(m);
     }
   }

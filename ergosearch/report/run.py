@@ -22,14 +22,13 @@ from ergosearch.case.layout import CaseLayout
 from ergosearch.case.output import read_csv, read_start, read_time, written_times
 from ergosearch.case.rules import domain_from_settings, mission_base, takes_off_from_base
 from ergosearch.domain.geometry import Domain
-from ergosearch.io.foamio import CaseFileError
+from ergosearch.domain.terms import COMPONENTS, CaseFileError
 from ergosearch.physics.flow import cell_velocity
 from ergosearch.physics.potential import Potential
-from ergosearch.search.setup import make_potential
+from ergosearch.search.assembly import make_potential
+from ergosearch.search.runsetup import D_KEY, RunSetup, Steps
 
-__all__ = ["Run", "Frame", "Progress", "COMPONENTS"]
-
-COMPONENTS = ["potential", "avoidance", "sensing", "transport", "targets"]
+__all__ = ["Run", "Frame", "Progress"]
 ARROWS = 22  # flow arrows along the longer side of the domain
 
 Progress = Callable[[str, int, "int | None"], None]  # (what, done, total)
@@ -91,10 +90,28 @@ class Run:
     def method(self) -> str:
         return str(self.settings["control"]["method"])
 
+    @cached_property
+    def steps(self) -> Steps:
+        """The run's control steps."""
+        return Steps.of(self.settings)
+
     @property
     def dt(self) -> float:
         """The control period, s."""
-        return float(self.settings["control"]["dt"])
+        return self.steps.dt
+
+    @cached_property
+    def D(self) -> float:
+        """The D the run transported m with (m^2/s; the set-up's and the leeway's), as its state
+        pinned it; for a run that wrote no start state, the run set-up's."""
+        try:
+            st = read_start(self.path, self.case.mesh, self.case.targets_time)
+        except (CaseFileError, ValueError, KeyError, OSError):
+            st = None
+        pinned = st.meta.get("setup") if st is not None else None
+        if isinstance(pinned, dict) and D_KEY in pinned:
+            return float(pinned[D_KEY])
+        return RunSetup.build(self.case, self.settings).D
 
     @cached_property
     def times(self) -> list[float]:
@@ -232,13 +249,13 @@ class Run:
             if k in last:
                 last[k] = int(last[k])
         n = int(self.settings["targets"]["count"])
-        duration = float(self.settings["control"]["duration"])
+        steps = self.steps
         out = {
             "case": str(self.path), "name": self.settings["name"], "method": self.method,
             **last,
             "targets": n, "targets_detected": int(round(last["kappa"] * n)),
             "eta_minus_kappa": last["eta"] - last["kappa"],
-            "duration": duration, "finished": bool(last["time"] >= duration - 0.5 * self.dt),
+            "duration": steps.duration, "finished": steps.finished(last["time"]),
             "dt": self.dt, "steps": int(round(last["time"] / self.dt)),
             "written_times": self.times,
             "fvm_cells": int(self.case.mesh.n_cells),

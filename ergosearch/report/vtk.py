@@ -10,7 +10,7 @@ import meshio
 import numpy as np
 
 from ergosearch.case.layout import time_name
-from ergosearch.io.foamio import CaseFileError
+from ergosearch.domain.terms import CaseFileError
 from ergosearch.report.run import Frame, Run
 
 __all__ = ["write_vtk"]

@@ -30,7 +30,7 @@ class ClearanceAudit:
         self.search = search
         self.samples = int(samples)
         self.clearance = float(search.avoid.clearance)
-        self.water = search.domain.water
+        self.water = search.setup.domain.water
         self.boundary = self.water.boundary
         shapely.prepare(self.water)
         shapely.prepare(self.boundary)
@@ -42,7 +42,7 @@ class ClearanceAudit:
 
     def before(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The airborne agents and their states (m, m, rad) at the start of a step."""
-        sw, air = self.search.swarm, self.search.mission.air.copy()
+        sw, air = self.search.world.swarm, self.search.mission.air.copy()
         return air, sw.x[air].copy(), sw.y[air].copy(), sw.theta[air].copy()
 
     def after(self, before) -> None:
@@ -51,8 +51,8 @@ class ClearanceAudit:
         if len(air) == 0:
             return
         s = self.search
-        w = s.swarm.omega[air]
-        p = arc_points(x, y, th, w, s.v, s.dt, self.samples)  # (S+1, n, 2)
+        w = s.world.swarm.omega[air]
+        p = arc_points(x, y, th, w, s.setup.speed, s.setup.steps.dt, self.samples)  # (S+1, n, 2)
         flat = p.reshape(-1, 2)
         self.arcs += len(air)
         d = self.clearance * (1 - REL)

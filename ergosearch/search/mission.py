@@ -20,10 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ergosearch.case.rules import mission_base
-from ergosearch.domain.geometry import Domain
 from ergosearch.search.agents import Swarm
 from ergosearch.search.avoidance import Avoidance
+from ergosearch.search.runsetup import RunSetup
 
 __all__ = ["Flight", "Mission", "flights", "return_time", "HOME_RESERVE"]
 
@@ -76,18 +75,19 @@ class Mission:
     State: `flight` (A,) the flight number while airborne, 0 on the ground; `launched` (A,) the
     last flight each agent took off for; `homing` (A,) bool; `late` landings overdue."""
 
-    def __init__(self, s: dict, domain: Domain, avoid: Avoidance):
-        ag = s["agents"]
-        self.n_agents = int(ag["count"])
-        self.dt = float(s["control"]["dt"])
-        self.n_steps = int(round(float(s["control"]["duration"]) / self.dt))
-        self.flights = flights(s["mission"], float(s["control"]["duration"]))
+    def __init__(self, setup: RunSetup, avoid: Avoidance):
+        s = setup.settings
+        self.n_agents = setup.n_agents
+        self.dt = setup.steps.dt
+        self.n_steps = setup.steps.n_steps
+        self.flights = flights(s["mission"], setup.steps.duration)
         self._landing = {f.number: f.landing for f in self.flights}  # flight number -> landing time (s)
         self.return_to_base = bool(s["mission"]["return_to_base"])
-        self.v = float(ag["speed"])
-        self.r_min = float(ag["min_turn_radius"])
+        self.v = setup.speed
+        self.r_min = setup.turn_radius
         self.avoid = avoid
-        self.base = mission_base(s, domain)
+        self.base = setup.base
+        ag = s["agents"]
         self.start_states = None if ag["start"] is None else np.asarray(ag["start"], dtype=float)
         if self.start_states is None:
             try:
@@ -158,12 +158,12 @@ class Mission:
         self.avoid.add(px[0], py[0], pth[0])
         self.flight[i] = self.launched[i] = fl.number
 
-    def turn_for_home(self, air: np.ndarray, swarm: Swarm, t: float) -> np.ndarray:
-        """return_to_base: the agents `air` whose time left is what the way home needs turn for home
-        (and stay homing); returns their homing flags."""
+    def turn_for_home(self, air: np.ndarray, x: np.ndarray, y: np.ndarray, t: float) -> np.ndarray:
+        """return_to_base: the agents `air` (at x, y (A,) m) whose time left at t (s) is what the way
+        home needs turn for home (and stay homing); returns their homing flags."""
         if self.return_to_base:
             left = np.array([self._landing[self.flight[i]] for i in air]) - t - self.dt
-            need = return_time(swarm.x[air], swarm.y[air], self.base, self.land_radius, self.v, self.r_min)
+            need = return_time(x, y, self.base, self.land_radius, self.v, self.r_min)
             self.homing[air] |= left <= need
         return self.homing[air]
 

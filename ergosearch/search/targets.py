@@ -25,13 +25,12 @@ import numpy as np
 import shapely
 
 from ergosearch.domain.areas import sample_targets
+from ergosearch.domain.terms import DETECTED, LEFT, STRANDED, WATER
 from ergosearch.mesh.fvmesh import FvMesh, infer_grid
 from ergosearch.physics.sampler import FlowSampler
 
 __all__ = ["Targets", "WATER", "DETECTED", "LEFT", "STRANDED", "sample_in_cells"]
 
-WATER, DETECTED, LEFT, STRANDED = 0, 1, 2, 3  # target status: undetected in the water, detected, left the
-# domain, stranded before the search (an OpenDrift particle ashore)
 _LAND = 4  # where a proposed position lies: on land (not a status)
 
 

@@ -33,6 +33,7 @@ from ergosearch.case.layout import CaseLayout, time_name
 from ergosearch.case.lock import CaseLock
 from ergosearch.case.output import clear_after, last_time, latest_time
 from ergosearch.physics.flow import cell_velocity, mean_speed
+from ergosearch.search.runsetup import Steps
 
 __all__ = ["LAMBDAS", "METHODS", "BASE", "MARKER", "ERROR_FILE", "SweepError", "lambda_name", "point_name", "Point", "nominal_flow", "make_points", "write_json", "read_json", "ensure_base", "prepare_point", "is_finished"]
 
@@ -84,12 +85,17 @@ class Point:
     name: str
 
     @property
+    def timeline(self) -> Steps:
+        """The point's control steps (`search.runsetup.Steps`, as its run has them)."""
+        return Steps.of({"control": {"dt": self.dt, "duration": self.duration, "write_interval": self.duration}})
+
+    @property
     def steps(self) -> int:
-        return int(round(self.duration / self.dt))
+        return self.timeline.n_steps
 
     @property
     def t_end(self) -> float:
-        return self.steps * self.dt
+        return self.timeline.end
 
     def params(self) -> dict:
         return {"lambda": self.lam, "method": self.method, "seed": self.seed, "scale": self.scale, "T": self.duration}
@@ -242,5 +248,4 @@ def is_finished(path: Path, p: Point) -> bool:
     final = path / time_name(p.t_end)
     if not ((final / "m").is_file() and (final / "uniform" / "state.json").is_file()):
         return False
-    last = last_time(CaseLayout(path).metrics)
-    return last is not None and last >= p.t_end - 0.5 * p.dt
+    return p.timeline.finished(last_time(CaseLayout(path).metrics))

@@ -68,13 +68,14 @@ def run_point(path: str, params: dict, restart: bool) -> dict:
     case_path = Path(path)
     try:
         _single_threaded()
+        from ergosearch.products import write_run_products
         from ergosearch.search.loop import Search
+        from ergosearch.search.runsetup import Steps
 
         done = read_json(case_path / MARKER)
         if done is not None and done.get("status") == "done" and all(done.get(k) == v for k, v in params.items()):
-            last = last_time(CaseLayout(case_path).metrics)
-            dt = float(Case(case_path).settings["control"]["dt"])
-            if last is not None and last >= float(params["T"]) - 0.5 * dt:  # as is_finished: the run ends on a step
+            steps = Steps.of(Case(case_path).settings)
+            if steps.finished(last_time(CaseLayout(case_path).metrics)):
                 return done  # finished already (a task run twice): never computed again
         case = Case(case_path)
         s = case.settings
@@ -83,8 +84,9 @@ def run_point(path: str, params: dict, restart: bool) -> dict:
         want = {k: params[k] for k in got}
         if got != want:
             raise RuntimeError(f"{case_path}/constant/search.yaml has {got}, the sweep expects {want}")
-        summary = Search(case, s).run(restart=restart)
-        n_steps = int(round(float(s["control"]["duration"]) / float(s["control"]["dt"])))
+        search = Search(case, s)
+        summary = search.run(restart=restart, products=write_run_products)
+        n_steps = search.setup.steps.n_steps
         if summary.steps != n_steps:
             raise RuntimeError(f"the run stopped at step {summary.steps} of {n_steps}")
         timing = CaseLayout(case_path).timing

@@ -13,8 +13,9 @@ from ergosearch.case.builder import build_case
 from ergosearch.case.folder import Case
 from ergosearch.case.templates import template_dir
 from ergosearch.physics.flow import cell_velocity, interpolate_to_faces
-from ergosearch.io.foamio import CaseFileError, read_dict, read_field, write_field
-from ergosearch.case.settings import SettingsError
+from ergosearch.domain.terms import CaseFileError
+from ergosearch.io.foamio import read_dict, read_field, write_field
+from ergosearch.domain.terms import SettingsError
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -95,7 +95,7 @@ def test_a_polymesh_that_openfoam_rewrote_in_binary_is_read(openfoam, small_cavi
     (binary, label=32, faces as a faceCompactList, patches with inGroups): the same mesh and fields
     read back, and a run gives the same numbers."""
     from ergosearch.search.loop import Search
-    from ergosearch.search.setup import effective_settings
+    from ergosearch.search.runsetup import effective_settings
 
     ascii_case = small_cavity
     binary = tmp_path / "binary"

@@ -4,7 +4,8 @@ import pytest
 
 from ergosearch import docs
 from ergosearch.case.templates import TEMPLATES, template_settings
-from ergosearch.case.settings import SCHEMA, SettingsError, apply_overrides, load, validate
+from ergosearch.domain.terms import SettingsError
+from ergosearch.case.settings import SCHEMA, apply_overrides, load, validate
 
 
 @pytest.mark.parametrize("name", TEMPLATES)

@@ -6,7 +6,9 @@ from __future__ import annotations
 import pytest
 import yaml
 
-from ergosearch.case.settings import SettingsError, apply_overrides, validate
+from ergosearch.domain.terms import SettingsError
+
+from ergosearch.case.settings import apply_overrides, validate
 from ergosearch.domain.units import iso_duration, to_si
 
 

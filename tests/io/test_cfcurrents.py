@@ -11,7 +11,7 @@ from ergosearch.case.folder import Case
 from ergosearch.io.cfcurrents import read_currents
 from ergosearch.cli import app
 from ergosearch.physics.flow import imbalance, interpolate_to_faces, uniform_flux
-from ergosearch.io.foamio import CaseFileError
+from ergosearch.domain.terms import CaseFileError
 
 SMALL_CAVITY = ["mesh.fvm_cell_size=0.05", "mesh.fem_size=0.1"]
 

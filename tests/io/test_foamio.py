@@ -3,8 +3,9 @@ import re
 import numpy as np
 import pytest
 
-from ergosearch.io.foamio import (CaseFileError, read_dict, read_field, read_list, write_dict, write_field,
-                               write_list)
+from ergosearch.domain.terms import CaseFileError
+
+from ergosearch.io.foamio import read_dict, read_field, read_list, write_dict, write_field, write_list
 
 BND = {"walls": {"type": "zeroGradient"}, "frontAndBack": {"type": "empty"}}
 DIM = [0, -2, 0, 0, 0, 0, 0]

@@ -7,11 +7,12 @@ import xarray as xr
 from typer.testing import CliRunner
 
 from datafiles import SMALL_UNIJE, T0, opendrift_trajectories
+from ergosearch.products import write_run_products
 from ergosearch.case.builder import build_case
 from ergosearch.case.folder import Case
 from ergosearch.case.rules import domain_from_settings
 from ergosearch.cli import app
-from ergosearch.io.foamio import CaseFileError
+from ergosearch.domain.terms import CaseFileError
 from ergosearch.io.opendrift import ASHORE, IN_WATER, OUTSIDE, KERNEL_CUTOFF, kde_density, read_particles, silverman_bandwidth
 
 LAND = (14.3627, 44.6608)  # on Losinj, inside the unije box
@@ -161,9 +162,9 @@ def test_a_replaced_m0_cannot_match_the_files_particles(case, tmp_path):
     import shutil
 
     from ergosearch.case.foamfiles import DIM_M, boundary_m
-    from ergosearch.case.settings import SettingsError
+    from ergosearch.domain.terms import SettingsError
     from ergosearch.io.foamio import write_field
-    from ergosearch.search.setup import target_origin
+    from ergosearch.search.runsetup import target_origin
 
     own = tmp_path / "own"
     shutil.copytree(case.path, own)
@@ -212,13 +213,13 @@ def test_m_nc_starts_at_the_targets_time_not_at_the_loss(case, tmp_path):
 
     import netCDF4
 
-    from ergosearch.case.exports import write_m_netcdf
+    from ergosearch.products.exports import write_m_netcdf
     from ergosearch.search.loop import Search, effective_settings
 
     path = tmp_path / "c"
     shutil.copytree(case.path, path)
     c = Case(path)
-    Search(c, effective_settings(c, None, ["control.duration=11400"])).run(restart=True)  # 10 min of search
+    Search(c, effective_settings(c, None, ["control.duration=11400"])).run(restart=True, products=write_run_products)  # 10 min of search
     out = write_m_netcdf(path, tmp_path / "m.nc")
     with netCDF4.Dataset(out) as ds:
         t = netCDF4.num2date(ds["time"][:], ds["time"].units, only_use_cftime_datetimes=False)
@@ -242,7 +243,7 @@ def test_the_probability_lost_before_the_search_stays_in_the_budget(case, tmp_pa
     _, place, _ = c.target_positions()
     out, ashore, water = (np.count_nonzero(place == k) / 300 for k in (OUTSIDE, ASHORE, IN_WATER))
     assert out == 5 / 300 and ashore >= 15 / 300
-    Search(c, effective_settings(c, None, ["control.duration=11400"])).run(restart=True)
+    Search(c, effective_settings(c, None, ["control.duration=11400"])).run(restart=True, products=write_run_products)
     m = read_csv(path / "postProcessing/metrics.csv")
     assert m["time"][0] == 10800.0
     assert m["eta"][0] == pytest.approx(0.0, abs=1e-12) and m["detected"][0] == 0.0

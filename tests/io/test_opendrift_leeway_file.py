@@ -87,25 +87,25 @@ def test_a_case_from_the_real_file_takes_its_objects_coefficients(tmp_path):
     case = Case(c.path)
     assert case.settings["mission"]["loss_time"] == "2026-07-14T00:00:00Z" and case.targets_time == 10800.0
     search = Search(case, effective_settings(case, None, []))
-    assert search.file_leeway is not None
+    assert search.setup.file_leeway is not None
     search.reset()
     with xr.open_dataset(FILE) as ds:
         eps = ds.downwind_eps.values[:, 3].astype(float)
     # each target is the particle at its position, with that particle's coefficients
     p = read_particles(FILE, T0 + np.timedelta64(3, "h"))
-    x, y = search.domain.projection.to_xy(p.lon, p.lat)
-    water = np.flatnonzero(search.targets.status == 0)
-    d = np.hypot(search.targets.xy[water, None, 0] - x[None], search.targets.xy[water, None, 1] - y[None])
+    x, y = search.setup.domain.projection.to_xy(p.lon, p.lat)
+    water = np.flatnonzero(search.world.targets.status == 0)
+    d = np.hypot(search.world.targets.xy[water, None, 0] - x[None], search.world.targets.xy[water, None, 1] - y[None])
     assert d.min(axis=1).max() < 1e-6
     # (several particles can share a position only by chance; their coefficients then all fit)
     for i, j in zip(water, d.argmin(axis=1)):
         same = np.flatnonzero(d[list(water).index(i)] < 1e-6)
-        assert np.any(np.isclose(search.leeway.eps_d[i], eps[same], atol=1e-5))
-    assert search.drift.D > 0
+        assert np.any(np.isclose(search.world.leeway.eps_d[i], eps[same], atol=1e-5))
+    assert search.setup.forcing.D > 0
     summary = search.run(restart=True)
     assert summary.time == 11400.0
     # the same case told the objects are rafts is refused, naming the file's class
-    from ergosearch.case.settings import SettingsError
+    from ergosearch.domain.terms import SettingsError
     with pytest.raises(SettingsError, match="Leeway objects of class PIW-1, not LIFE-RAFT-DB-10"):
         Search(case, effective_settings(case, None, ["leeway.object=LIFE-RAFT-DB-10"]))
 

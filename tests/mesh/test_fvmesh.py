@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from ergosearch.io.foamio import CaseFileError
+from ergosearch.domain.terms import CaseFileError
 from ergosearch.mesh.fvmesh import FvMesh, read_polymesh, structured_mesh, write_polymesh
 from ergosearch.domain.geometry import rectangle_domain
 

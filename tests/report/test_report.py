@@ -20,6 +20,7 @@ from ergosearch.case.output import read_time
 from ergosearch.case.output import read_csv
 from ergosearch.report.run import Run
 from ergosearch.search.loop import Search, effective_settings
+from conftest import SMALL_CAVITY
 
 SMALL = ["mesh.fvm_cell_size=0.02", "mesh.fem_size=0.04", "control.duration=30", "control.write_interval=10",
          "targets.count=50"]
@@ -180,20 +181,28 @@ def test_bad_input_exits_2_with_one_line(cases, tmp_path):
     _assert_clean_error(report(dyn, fresh), "fresh", "no run yet")
 
 
-def test_overlay_labels_tell_runs_apart_by_the_D_they_used():
-    from types import SimpleNamespace
-
+def test_overlay_labels_tell_runs_apart_by_the_D_they_used(tmp_path):
+    """The report's D is the one the run transported m with, as its state pinned it: the case's DT,
+    a --set D, and with a Leeway object the leeway's spread on top (the report once left that out)."""
     from ergosearch.report.figures import labels
+    from ergosearch.report.run import Run
 
-    def run(name, d_set):
-        case_s = {"transport": {"D": None, "drift_error": {"e": 330.0, "t": 10800.0}}, "flow": {"scale": 1.0}}
-        used = {"transport": {**case_s["transport"], "D": d_set}, "flow": {"scale": 1.0}}
-        case = SimpleNamespace(D=330.0 ** 2 / 21600.0, settings=case_s)
-        return SimpleNamespace(name=name, method="dynamic", settings=used, case=case)
-
-    a, b = labels([run("U", None), run("U0", 0.0)])
-    assert a == "U (dynamic, D = 5.04 m²/s)" and b == "U0 (dynamic, D = 0 m²/s)"
-    assert labels([run("U", None), run("V", None)]) == ["U (dynamic)", "V (dynamic)"]
+    sets = [*SMALL_CAVITY, "control.duration=2", "targets.count=20"]
+    runs = {}
+    for name, extra in (("U", ["transport.D=2e-5"]), ("U0", ["transport.D=0"]),
+                        ("W", ["transport.D=2e-5", "leeway.object=PIW-1", "leeway.wind=[8, 0]"])):
+        c = Case(build_case("cavity", tmp_path / name, sets).path)
+        search = Search(c, effective_settings(c, None, extra))
+        search.run(restart=True)
+        runs[name] = (Run(c.path), search.D, search.setup.diffusion.leeway)
+    for name, (r, d, _) in runs.items():
+        assert r.D == d, name  # the run's own D, read back from its state
+    assert runs["W"][2] > 0 and runs["W"][1] == runs["U"][1] + runs["W"][2]  # the leeway's spread is in it
+    a, b = labels([runs["U"][0], runs["U0"][0]])
+    assert a == f"U (dynamic, D = {runs['U'][1]:.3g} m²/s)" and b == "U0 (dynamic, D = 0 m²/s)"
+    w = labels([runs["U"][0], runs["W"][0]])[1]
+    assert w == f"W (dynamic, D = {runs['W'][1]:.3g} m²/s)"
+    assert labels([runs["U"][0], runs["U"][0]]) == ["U (dynamic)", "U (dynamic)"]
 
 
 def test_a_case_with_a_loss_time_shows_utc_clock_times_and_a_lon_lat_graticule(tmp_path):

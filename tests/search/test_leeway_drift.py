@@ -100,7 +100,7 @@ def test_a_constant_current_adds_to_the_leeway(tmp_path):
 
     from ergosearch.physics.leeway import LeewayEnsemble, jibe_rate, leeway_class, mean_leeway
     from ergosearch.physics.sampler import FlowSampler
-    from ergosearch.search.drift import Drift
+    from ergosearch.search.forcing import Forcing
     from ergosearch.search.targets import Targets
 
     c = build_case("cavity", tmp_path / "c", ARGS)
@@ -113,7 +113,7 @@ def test_a_constant_current_adds_to_the_leeway(tmp_path):
     obj = leeway_class("PIW-1")
     current = FlowSampler.from_cells(mesh, np.tile([0.1, 0.0], (mesh.n_cells, 1)), [0.0])
     wind = FlowSampler.from_cells(mesh, np.tile([0.0, WIND], (mesh.n_cells, 1)), [0.0])
-    drift = Drift(flux=np.zeros((1, mesh.n_faces)), times=np.array([0.0]), obj=obj, wind=wind)
+    drift = Forcing(flux=np.zeros((1, mesh.n_faces)), times=np.array([0.0]), obj=obj, wind=wind)
     ens = LeewayEnsemble.draw(obj, n, np.random.default_rng(5), P_JIBE)
     lrng = np.random.default_rng(6)
     # the sampler here is the current alone, so the targets take their whole leeway: deviation + mean
@@ -141,7 +141,7 @@ def test_a_wind_file_as_era5_writes_it(tmp_path):
 
     from datafiles import SMALL_UNIJE, era5_wind
     from ergosearch.cli import app
-    from ergosearch.search.drift import drift_of_run
+    from ergosearch.search.forcing import forcing_of_run
 
     f = era5_wind(tmp_path / "era5.nc", lambda h, X, Y: 8.0 * (1 - h / 12), lambda h, X, Y: 8.0 * h / 12)
     c = build_case("unije", tmp_path / "c", [*SMALL_UNIJE, "flow.kind=none", "leeway.object=LIFE-RAFT-DB-10",
@@ -150,7 +150,7 @@ def test_a_wind_file_as_era5_writes_it(tmp_path):
     case = Case(c.path)
     assert (case.path / "constant/era5.nc").is_file() and case.settings["leeway"]["wind_file"] == "era5.nc"
     assert "u10/v10" in dict(c.notes)["wind"]
-    d = drift_of_run(case, case.settings, 0.0)
+    d = forcing_of_run(case, case.settings, 0.0)
     np.testing.assert_allclose(d.times, [0.0, 10800.0])  # the wind's times that span 0..2 h (still water)
     x, y = case.mesh.cell_centres[0, :2]
     w = d.wind.velocity_c(np.array([x + 1j * y]), 5400.0)[0]  # 1.5 h: 7 m/s east, 1 m/s north
@@ -222,7 +222,7 @@ def test_targets_take_an_opendrift_leeway_files_own_coefficients(tmp_path):
     """A Leeway run's file carries each element's coefficients: the targets drawn from its particles
     carry the same (the spread keeps its memory from the loss); a file of another class is refused."""
     from datafiles import SMALL_UNIJE, opendrift_trajectories
-    from ergosearch.case.settings import SettingsError
+    from ergosearch.domain.terms import SettingsError
 
     rng = np.random.default_rng(8)
     n = 300
@@ -235,22 +235,22 @@ def test_targets_take_an_opendrift_leeway_files_own_coefficients(tmp_path):
     c = build_case("unije", tmp_path / "c", args)
     case = Case(c.path)
     search = Search(case, effective_settings(case, None, []))
-    assert search.file_leeway is not None
+    assert search.setup.file_leeway is not None
     search.reset()
     _, _, pick = case.target_positions()
     # which particle each target is: its position among the file's particles at 3 h
     from ergosearch.io.opendrift import read_particles
     p = read_particles(case.path / "constant/lw.nc", case.epoch + np.timedelta64(3, "h"))
-    x, y = search.domain.projection.to_xy(p.lon, p.lat)
-    d = np.hypot(search.targets.xy[:, None, 0] - x[None], search.targets.xy[:, None, 1] - y[None])
+    x, y = search.setup.domain.projection.to_xy(p.lon, p.lat)
+    d = np.hypot(search.world.targets.xy[:, None, 0] - x[None], search.world.targets.xy[:, None, 1] - y[None])
     who = d.argmin(axis=1)
     assert d.min(axis=1).max() < 1e-6
-    np.testing.assert_allclose(search.leeway.eps_d, eps_d[who], rtol=1e-6)
-    np.testing.assert_allclose(search.leeway.cw_slope, slope[who], rtol=1e-6)
+    np.testing.assert_allclose(search.world.leeway.eps_d, eps_d[who], rtol=1e-6)
+    np.testing.assert_allclose(search.world.leeway.cw_slope, slope[who], rtol=1e-6)
     # the file's particles were seeded at the loss: D counts the spread's growth from then
     from ergosearch.physics.leeway import jibe_rate, leeway_class, leeway_diffusion
     W, T = 5.0, 10980.0
-    assert search.drift.D == pytest.approx(leeway_diffusion(leeway_class("PIW-1"), W, 10800.0, T, jibe_rate(0.04)),
+    assert search.setup.forcing.D == pytest.approx(leeway_diffusion(leeway_class("PIW-1"), W, 10800.0, T, jibe_rate(0.04)),
                                            rel=1e-3)
     with pytest.raises(SettingsError, match=r"downwind slope of 0.96 % \(median\), not all those of leeway.object "
                                             "LIFE-RAFT-DB-10"):
@@ -282,7 +282,7 @@ def test_fresh_coefficients_at_a_later_start_spread_as_the_D_of_the_run_says():
         xy += dt * ens.velocity(np.arange(n), wind)
         ens.jibe(dt, rng)
     grow = 0.5 * xy.var(axis=0).sum()
-    D = leeway_diffusion(obj, 8.0, 0.0, T - t0, jibe_rate(P_JIBE))  # as drift_of_run takes it without memory
+    D = leeway_diffusion(obj, 8.0, 0.0, T - t0, jibe_rate(P_JIBE))  # as forcing_of_run takes it without memory
     assert grow == pytest.approx(2 * D * (T - t0), rel=0.03)
     wrong = leeway_diffusion(obj, 8.0, t0, T, jibe_rate(P_JIBE))  # from the loss: what the targets do not do
     assert abs(wrong / D - 1) > 0.3
@@ -310,7 +310,7 @@ def test_a_current_file_and_the_leeway_add_up_in_a_run(tmp_path):
         "mission.delay=3600"])
     case = Case(c.path)
     search = Search(case, effective_settings(case, None, []))
-    assert len(search.drift.times) == 2 and search.drift.times[-1] >= t  # the current's hourly times that span it
+    assert len(search.setup.forcing.times) == 2 and search.setup.forcing.times[-1] >= t  # the current's hourly times that span it
     search.run(restart=True)
     a, b = read_time(case.path, case.mesh, 0.0), read_time(case.path, case.mesh, t)
     # east/north in the case frame: the UTM grid is turned by the meridian convergence (< 0.5 deg here)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from ergosearch.products import write_run_products
 from ergosearch.case.builder import build_case
 from ergosearch.case.folder import Case
 from ergosearch.case.rules import domain_from_settings
@@ -45,7 +46,7 @@ def test_flights_from_the_set_up():
 def test_the_timeline_is_flown(case):
     c = Case(case)
     s = c.settings
-    summary = Search(c, s).run(restart=True)
+    summary = Search(c, s).run(restart=True, products=write_run_products)
     m = _csv(case / "postProcessing/metrics.csv")
     a = _csv(case / "postProcessing/agents.csv")
     t, flying = m["time"], m["flying"]
@@ -97,10 +98,10 @@ def test_return_to_base_lands_everyone_within_the_endurance(case):
 def test_a_resume_across_a_break_gives_the_same_run(case):
     c = Case(case)
     s = c.settings
-    Search(c, s).run(restart=True)
+    Search(c, s).run(restart=True, products=write_run_products)
     ref = (case / "postProcessing/metrics.csv").read_text()
-    Search(c, s).run(restart=True, stop_after=130)  # stops in the first flight
-    Search(c, s).run()  # resumes from t = 360 (a write time): the break
+    Search(c, s).run(restart=True, stop_after=130, products=write_run_products)  # stops in the first flight
+    Search(c, s).run(products=write_run_products)  # resumes from t = 360 (a write time): the break
     assert (case / "postProcessing/metrics.csv").read_text() == ref
 
 
@@ -142,10 +143,10 @@ def test_a_mission_from_opendrift_particles_starts_at_the_search_start_and_expor
     with xr.open_dataset(track) as ds:  # the targets start on the file's particles at 1 h
         k = int(np.argmin(np.abs((ds.time.values - ds.time.values[0]) / np.timedelta64(1, "s") - 3600)))
         plon, plat = ds.lon.values[:, k], ds.lat.values[:, k]
-    px, py = search.domain.projection.to_xy(plon, plat)
-    d = np.hypot(search.targets.xy[:, None, 0] - px[None], search.targets.xy[:, None, 1] - py[None]).min(axis=1)
+    px, py = search.setup.domain.projection.to_xy(plon, plat)
+    d = np.hypot(search.world.targets.xy[:, None, 0] - px[None], search.world.targets.xy[:, None, 1] - py[None]).min(axis=1)
     assert d.max() < 1e-6
-    summary = search.run(restart=True)
+    summary = search.run(restart=True, products=write_run_products)
     m = _csv(path / "postProcessing/metrics.csv")
     assert m["time"][0] == 3600.0 and m["time"][-1] == 3720.0 and summary.steps == 1240
     tracks = json.loads((path / "postProcessing/trajectories.geojson").read_text())

@@ -17,8 +17,8 @@ from ergosearch.case.builder import build_case
 from ergosearch.case.folder import Case
 from ergosearch.case.lock import CaseBusy
 from ergosearch.case.output import CsvLog
-from ergosearch.case.settings import SettingsError
-from ergosearch.io.foamio import CaseFileError
+from ergosearch.domain.terms import SettingsError
+from ergosearch.domain.terms import CaseFileError
 from ergosearch.search.loop import Search, effective_settings
 
 SMALL = ["mesh.fvm_cell_size=0.02", "mesh.fem_size=0.05", "control.duration=20", "control.write_interval=4",

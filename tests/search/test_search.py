@@ -146,7 +146,7 @@ def test_a_users_own_flow_and_m0_keep_eta_on_kappa(cavity_case, tmp_path):
     write_field(c.layout.m0, m / (m @ c.mesh.cell_areas), boundary_m(c.mesh), DIM_M, location="0")
     c = Case(case)
     search = Search(c, effective_settings(c, None, []))
-    assert search.targets_from == "m0"
+    assert search.setup.targets_from == "m0"
     search.run(restart=True)
     dyn = _metrics(case)
     assert dyn["time"][-1] == pytest.approx(900.0) and dyn["kappa"][-1] > 0.5

@@ -228,7 +228,7 @@ def test_targets_come_from_the_cases_own_m0(small_cavity):
     from ergosearch.case.foamfiles import DIM_M, boundary_m
     from ergosearch.io.foamio import write_field
     from ergosearch.search.loop import Search
-    from ergosearch.search.setup import target_origin
+    from ergosearch.search.runsetup import target_origin
 
     c = Case(small_cavity)
     s = c.settings
@@ -242,7 +242,7 @@ def test_targets_come_from_the_cases_own_m0(small_cavity):
     assert origin == "m0" and "not the density of targets.areas" in note
     search = Search(c, s)
     search.reset()
-    txy = search.targets.xy
+    txy = search.world.targets.xy
     a = c.mesh.cell_areas
     share = float(np.dot(m * a, xy[:, 0] > 0.85) / np.dot(m, a))  # m0's mass in the right strip
     n = len(txy)

@@ -13,9 +13,10 @@ import numpy as np
 import pytest
 import shapely
 
+from ergosearch.products import write_run_products
 from ergosearch.case.builder import build_case
 from ergosearch.case.folder import Case
-from ergosearch.case.plans import flight_plans, thin, write_flight_plans
+from ergosearch.products.plans import flight_plans, thin, write_flight_plans
 from ergosearch.case.rules import domain_from_settings
 from ergosearch.search.agents import arc_points
 from ergosearch.search.loop import Search
@@ -30,7 +31,7 @@ def run(tmp_path_factory) -> Path:
     """A coarse Unije case run for 15 min (5 UAVs, one flight each): the plans are written at its end."""
     path = build_case("unije", tmp_path_factory.mktemp("plans") / "u", COARSE).path
     c = Case(path)
-    Search(c, c.settings).run(restart=True)
+    Search(c, c.settings).run(restart=True, products=write_run_products)
     return path
 
 

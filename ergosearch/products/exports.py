@@ -35,7 +35,8 @@ from ergosearch import __version__
 from ergosearch.case.folder import Case
 from ergosearch.case.rules import domain_from_settings
 from ergosearch.domain.epoch import iso
-from ergosearch.io.foamio import CaseFileError, read_field
+from ergosearch.domain.terms import CaseFileError
+from ergosearch.io.foamio import read_field
 from ergosearch.case.output import read_csv
 from ergosearch.case.output import written_times
 

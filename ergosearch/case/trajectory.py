@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ergosearch.case.settings import SettingsError
+from ergosearch.domain.terms import SettingsError
 from ergosearch.domain.epoch import iso, to_datetime64
 from ergosearch.domain.geometry import Domain
-from ergosearch.io.foamio import CaseFileError
+from ergosearch.domain.terms import CaseFileError
 from ergosearch.io.opendrift import (ASHORE, IN_WATER, OUTSIDE, DriftParticles, first_time, place_particles,
                                      read_particles, silverman_bandwidth)
 from ergosearch.mesh.fvmesh import FvMesh

@@ -27,7 +27,7 @@ from xml.sax.saxutils import escape
 
 import numpy as np
 
-from ergosearch.case.exports import atomic_write, clock_text, flights_of, geographic_case, read_agents
+from ergosearch.products.exports import atomic_write, clock_text, flights_of, geographic_case, read_agents
 from ergosearch.case.rules import domain_from_settings
 from ergosearch.domain.epoch import iso
 

@@ -11,7 +11,7 @@ from datafiles import SMALL_UNIJE
 from ergosearch.case.builder import build_case
 from ergosearch.case.foamfiles import boundary_m, DIM_M
 from ergosearch.case.folder import Case
-from ergosearch.case.exports import write_m_netcdf, write_trajectories_geojson
+from ergosearch.products.exports import write_m_netcdf, write_trajectories_geojson
 from ergosearch.io.foamio import read_field, write_field
 from ergosearch.domain.geometry import Projection
 from ergosearch.mesh.fvmesh import infer_grid

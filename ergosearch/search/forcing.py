@@ -25,7 +25,7 @@ import numpy as np
 
 from ergosearch.case.folder import Case
 from ergosearch.case.rules import domain_from_settings
-from ergosearch.case.settings import SettingsError
+from ergosearch.domain.terms import SettingsError
 from ergosearch.domain.epoch import seconds_since
 from ergosearch.io.cfcurrents import read_currents
 from ergosearch.io.opendrift import first_time
@@ -35,13 +35,13 @@ from ergosearch.physics.leeway import (LeewayClass, LeewayEnsemble, jibe_rate, l
                                        leeway_diffusion, mean_leeway)
 from ergosearch.physics.sampler import FlowSampler
 
-__all__ = ["Drift", "drift_of_run", "file_coefficients", "coefficients_born"]
+__all__ = ["Forcing", "forcing_of_run", "file_coefficients", "coefficients_born"]
 
 _TIME_TOL = 1e-6  # s
 
 
 @dataclass
-class Drift:
+class Forcing:
     """The run's drift: face fluxes (S, F) m^3/s at times (S,) s (current x flow.scale + mean leeway);
     with a Leeway object also the class, the wind sampler (m/s, case frame), the mean-leeway factor
     of the crosswind slopes, the D it adds (m^2/s) and the mean wind speed (m/s)."""
@@ -111,7 +111,7 @@ def _mean_speed(wind: np.ndarray, times: np.ndarray, areas: np.ndarray, t0: floa
     return float(np.sum(0.5 * (v[1:] + v[:-1]) * np.diff(at)) / (t1 - t0))
 
 
-def drift_of_run(case: Case, s: dict, t0: float, born: float | None = None) -> Drift:
+def forcing_of_run(case: Case, s: dict, t0: float, born: float | None = None) -> Forcing:
     """The drift of a run with set-up s (its --set) whose targets start at t0 s from the loss.
     born: when the targets' coefficients were drawn, s from the loss (a drift model's objects carry
     theirs from their seeding); None: at t0 (drawn by the run)."""
@@ -121,7 +121,7 @@ def drift_of_run(case: Case, s: dict, t0: float, born: float | None = None) -> D
     flux = np.atleast_2d(flux)
     lw = s["leeway"]
     if lw["object"] is None:
-        return Drift(flux if scale == 1.0 else flux * scale, times)
+        return Forcing(flux if scale == 1.0 else flux * scale, times)
     obj = leeway_class(lw["object"])
     wind, wtimes = _wind_cells(case, s)
     union = np.unique(np.concatenate([times, wtimes]))
@@ -140,7 +140,7 @@ def drift_of_run(case: Case, s: dict, t0: float, born: float | None = None) -> D
     faces = [interpolate_to_faces(mesh, np.column_stack([u, np.zeros(len(u))])) for u in lee]
     speed = _mean_speed(wind_u, union, mesh.cell_areas, t0, T)
     D = leeway_diffusion(obj, speed, t0 - born, T - born, rate)
-    return Drift(cur + np.stack(faces), union, obj, FlowSampler.from_cells(mesh, wind_u, union), factor, D, speed,
+    return Forcing(cur + np.stack(faces), union, obj, FlowSampler.from_cells(mesh, wind_u, union), factor, D, speed,
                  float(lw["jibe_probability"]))
 
 
@@ -149,7 +149,7 @@ def file_coefficients(case: Case, s: dict) -> dict | None:
     the file carries them (an OpenDrift Leeway run); SettingsError if they are of another class."""
     if s["leeway"]["object"] is None or s["targets"]["source"] != "opendrift":
         return None
-    coef = case.drift[0].particles.leeway
+    coef = case.trajectory_start[0].particles.leeway
     if coef is None:
         return None
     obj = leeway_class(s["leeway"]["object"])
