@@ -48,6 +48,7 @@ browser:
 
 ## test: install, install OpenFOAM and Chromium, run the whole test suite (under 20 minutes on 2 cores)
 test: $(STAMP) openfoam browser
+	$(VENV)/bin/ruff check .
 	$(PY) -m pytest -q $(PYTEST_ARGS)
 
 ## bench: speed benchmarks, side by side with the baselines; JSON in bench/results/

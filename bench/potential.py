@@ -13,8 +13,8 @@ import time
 from pathlib import Path
 
 import numpy as np
-
 from benchcases import case_in
+
 from ergosearch.case.folder import Case
 from ergosearch.physics.potential import Potential
 

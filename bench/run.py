@@ -23,22 +23,22 @@ import platform
 import statistics
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
+from benchcases import case_in
+from load import competing_load, competing_runs, cores
+from potential import bench_potential
 from rich.console import Console
 from rich.table import Table
+from scale import bench_mission_1m, bench_swarm50
+from step import bench_cavity_scenario, bench_step, bench_unije_mission
+from transport import bench_transport
 
 from ergosearch.case.builder import build_case
 from ergosearch.case.folder import Case
 from ergosearch.io.foamio import read_field, write_field
-from benchcases import case_in
-from load import competing_load, competing_runs, cores
-from scale import bench_mission_1m, bench_swarm50
-from transport import bench_transport
-from potential import bench_potential
-from step import bench_cavity_scenario, bench_step, bench_unije_mission
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 from benchcases import case_in
+
 from ergosearch.case.folder import Case
 from ergosearch.search.loop import Search, effective_settings
 

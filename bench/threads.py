@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -86,7 +85,8 @@ def main() -> int:
             quiet = probe(case, args.steps, env, way)
             with competing_load() as procs:
                 busy = probe(case, args.steps, env, way)
-            rows.append({"config": name, "env": env, "way": way or "measured", "quiet": quiet, "busy": busy, "load": f"{len(procs)} busy processes",
+            rows.append({"config": name, "env": env, "way": way or "measured", "quiet": quiet, "busy": busy,
+                         "load": f"{len(procs)} busy processes",
                          "busy_over_quiet": {k: busy[k] / quiet[k] for k in COMPONENTS_TIMED}})
             r = rows[-1]
             print(f"{name:45s} step {1e3 * quiet['total']:6.2f} ms quiet, {1e3 * busy['total']:6.2f} ms busy "

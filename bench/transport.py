@@ -12,8 +12,9 @@ import sys
 import time
 from pathlib import Path
 
-from ergosearch.case import openfoam
 from benchcases import case_in
+
+from ergosearch.case import openfoam
 from ergosearch.case.foamfiles import DIM_M, boundary_m
 from ergosearch.case.folder import Case
 from ergosearch.io.foamio import write_dict, write_field

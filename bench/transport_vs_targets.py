@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import argparse
 
-import ergosearch  # noqa: F401  (first: single-threaded OpenBLAS)
 import numpy as np
 
+import ergosearch  # noqa: F401  (first: single-threaded OpenBLAS)
 from ergosearch.case.folder import Case
 from ergosearch.search.loop import Search, effective_settings
 

@@ -1,7 +1,8 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """The picture of `report --html` in README.md: the Unije template (the paper's scenario 2 at its size)
 init -> run -> report --html, then the page in Debian's Chromium (Playwright), slider at a time of
-the search (3.5 h after the loss, 30 min after the first take-off), screenshot into docs/figures/map.png.  Run: `make map-picture` (about 2 minutes)."""
+the search (3.5 h after the loss, 30 min after the first take-off), screenshot into docs/figures/map.png.
+Run: `make map-picture` (about 2 minutes)."""
 
 import subprocess
 import sys

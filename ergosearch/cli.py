@@ -4,17 +4,17 @@ from __future__ import annotations
 
 import sys
 import zipfile
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated, Iterator, Optional
+from typing import Annotated, Optional
 
 import typer
 from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from ergosearch.domain.terms import CaseFileError
-from ergosearch.domain.terms import SettingsError
+from ergosearch.domain.terms import CaseFileError, SettingsError
 
 app = typer.Typer(
     add_completion=False,
@@ -270,8 +270,8 @@ def export(
     """Real data out: the agents' tracks per flight as GeoJSON (lon/lat), m as CF-netCDF on a lon/lat grid, and
     flight plans per UAV and flight (QGroundControl .plan, MAVLink waypoints, KML with times, GPX).
     A finished run writes both itself; this writes them for any run, also an unfinished one."""
-    from ergosearch.products.exports import write_m_netcdf, write_trajectories_geojson
     from ergosearch.case.lock import CaseLock
+    from ergosearch.products.exports import write_m_netcdf, write_trajectories_geojson
     from ergosearch.products.plans import write_flight_plans
 
     with _bad_input(case):
@@ -372,7 +372,7 @@ def sweep(
     """Run the lambda sweep: a case per (lambda, method, seed) under ROOT, on Dask; a rerun skips the
     finished points. Writes ROOT/sweep.csv and ROOT/sweep.png and checks the paper's lambda pattern."""
     from ergosearch.sweep.checks import check_acceptance
-    from ergosearch.sweep.points import ERROR_FILE, LAMBDAS, SweepError
+    from ergosearch.sweep.points import ERROR_FILE, LAMBDAS
     from ergosearch.sweep.runner import run_sweep
 
     with _bad_input(root):

@@ -7,9 +7,9 @@ import json
 from pathlib import Path
 
 import numpy as np
+from datafiles import cmems_currents, era5_wind, opendrift_trajectories
 from typer.testing import CliRunner
 
-from datafiles import cmems_currents, era5_wind, opendrift_trajectories
 from ergosearch.cli import app
 
 

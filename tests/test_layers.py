@@ -128,3 +128,30 @@ def test_importing_the_library_changes_nothing_in_the_process(module):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip() == "[]", f"import {module} changed the environment: {out.stdout}"
+
+
+def test_the_loop_names_no_planner_and_no_world():
+    """search/loop.py joins the roles through their bases: it imports no module of
+    search/planners/ or search/worlds/ (a new planner or world is one new file it never sees)."""
+    deps = GRAPH["ergosearch.search.loop"]
+    named = sorted(d for d in deps if d.startswith(("ergosearch.search.planners", "ergosearch.search.worlds")))
+    assert not named, f"search/loop.py imports {named}"
+    assert {"ergosearch.search.planner", "ergosearch.search.world"} <= deps
+    source = MODULES["ergosearch.search.loop"].read_text()
+    for cls in ("Hedac", "Simulated"):
+        assert cls not in source, f"search/loop.py names {cls}"
+
+
+def test_every_planner_and_world_is_one_registered_module():
+    """Each module of search/planners/ (search/worlds/) holds one registered Planner (World)."""
+    import ergosearch.search.worlds  # noqa: F401
+    from ergosearch.search.planner import PLANNERS
+    from ergosearch.search.roles import make_world, planner_names  # noqa: F401  (imports the packages)
+    from ergosearch.search.world import WORLDS
+
+    planner_names()
+    for folder, registry in (("planners", PLANNERS), ("worlds", WORLDS)):
+        files = sorted(p.stem for p in (PKG / "search" / folder).glob("*.py") if p.stem != "__init__")
+        owners = sorted(cls.__module__.rsplit(".", 1)[1] for cls in registry.values()
+                        if cls.__module__.startswith(f"ergosearch.search.{folder}."))  # tests may add their own
+        assert files == owners, f"search/{folder}: modules {files}, registered in {owners}"

@@ -9,25 +9,24 @@ import math
 import os
 import shutil
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
 from ergosearch.case import settings as settings_mod
-from ergosearch.domain.terms import SettingsError
-from ergosearch.case.trajectory import IN_WATER, drift_start, loss_epoch, target_bandwidth, target_epoch
-from ergosearch.case.folder import Case
 from ergosearch.case.foamfiles import DIM_M, DIM_U, boundary_m, boundary_u, write_system, write_transport
-from ergosearch.case.lock import CaseLock
+from ergosearch.case.folder import Case
 from ergosearch.case.layout import CaseLayout
+from ergosearch.case.lock import CaseLock
 from ergosearch.case.rules import areas_in_metres, diffusion, domain_from_settings, resolve_base
 from ergosearch.case.templates import SHIPPED_FLOW_NOTE, shipped_flow, template_dir, template_settings
+from ergosearch.case.trajectory import IN_WATER, drift_start, loss_epoch, target_bandwidth, target_epoch
 from ergosearch.domain.areas import initial_density
 from ergosearch.domain.epoch import iso, seconds_since
+from ergosearch.domain.terms import CaseFileError, SettingsError
 from ergosearch.io.cfcurrents import read_currents
-from ergosearch.domain.terms import CaseFileError
 from ergosearch.io.foamio import write_field
 from ergosearch.io.opendrift import kde_density
 from ergosearch.mesh.femmesh import triangulate, write_msh

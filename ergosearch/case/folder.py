@@ -12,12 +12,11 @@ from pathlib import Path
 import numpy as np
 
 from ergosearch.case import settings as settings_mod
-from ergosearch.case.trajectory import DriftStart, drift_start, target_epoch
 from ergosearch.case.layout import CaseLayout
 from ergosearch.case.rules import domain_from_settings
-from ergosearch.domain.terms import SettingsError
+from ergosearch.case.trajectory import DriftStart, drift_start, target_epoch
 from ergosearch.domain.epoch import seconds_since, to_datetime64
-from ergosearch.domain.terms import CaseFileError
+from ergosearch.domain.terms import CaseFileError, SettingsError
 from ergosearch.io.foamio import read_dict, read_field
 from ergosearch.io.opendrift import first_time
 from ergosearch.mesh.femmesh import FemMesh, read_msh
@@ -80,7 +79,7 @@ class Case:
         and the wind file the set-up names (a resumed run checks it)."""
         s = self.settings if s is None else s
         lay = self.layout
-        files = [lay.polymesh / n for n in ("points", "faces", "owner", "neighbour", "boundary")]
+        files = list(lay.polymesh_files)
         files += [lay.fem, lay.m0, lay.transport_properties] + [p for _, p in self.flow_sources()]
         for section, key in (("targets", "file"), ("leeway", "wind_file")):
             name = s[section][key]

@@ -56,7 +56,7 @@ class CaseLock:
             text = ""
         return text or "another process"
 
-    def __enter__(self) -> "CaseLock":
+    def __enter__(self) -> CaseLock:
         key = self.path.resolve()
         if key in self._held:
             self._held[key] += 1

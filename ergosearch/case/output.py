@@ -22,8 +22,7 @@ import numpy as np
 
 from ergosearch.case.foamfiles import DIM_M, boundary_m
 from ergosearch.case.layout import CaseLayout, time_name
-from ergosearch.domain.terms import CaseFileError
-from ergosearch.domain.terms import DETECTED, TARGETS
+from ergosearch.domain.terms import DETECTED, TARGETS, CaseFileError
 from ergosearch.io.foamio import read_field, write_field
 from ergosearch.mesh.fvmesh import FvMesh
 

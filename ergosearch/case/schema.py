@@ -47,7 +47,9 @@ SCHEMA: dict[str, Any] = {
         "size": Key("point", [1.0, 1.0], "rectangle: width and height.", "m"),
         "origin": Key("point", [0.0, 0.0], "rectangle: lower-left corner.", "m"),
         "obstacles": Key("any", [], "rectangle: obstacle polygons, each a list of [x, y] corners.", "m"),
-        "coastline": Key("str", "coastline.geojson", "geojson: land polygons (WGS84 lon/lat): a template file, or the path of your own GeoJSON; init copies it into constant/."),
+        "coastline": Key("str", "coastline.geojson",
+                         "geojson: land polygons (WGS84 lon/lat): a template file, or the path of your own GeoJSON; "
+                         "init copies it into constant/."),
         "bbox": Key("any", None, "geojson: the search box [lon_min, lat_min, lon_max, lat_max]; its edges are open sea.",
                     "deg", nullable=True),
         "crs": Key("str", "EPSG:32633", "geojson: the metric projection the case works in (pyproj CRS string)."),

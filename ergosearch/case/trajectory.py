@@ -12,17 +12,23 @@ from all N particles, so that neither eta nor kappa counts the lost share as cov
 from __future__ import annotations
 
 from dataclasses import dataclass
-
 from pathlib import Path
 
 import numpy as np
 
-from ergosearch.domain.terms import SettingsError
 from ergosearch.domain.epoch import iso, to_datetime64
 from ergosearch.domain.geometry import Domain
-from ergosearch.domain.terms import CaseFileError
-from ergosearch.io.opendrift import (ASHORE, IN_WATER, OUTSIDE, DriftParticles, first_time, place_particles,
-                                     read_particles, silverman_bandwidth)
+from ergosearch.domain.terms import CaseFileError, SettingsError
+from ergosearch.io.opendrift import (
+    ASHORE,
+    IN_WATER,
+    OUTSIDE,
+    DriftParticles,
+    first_time,
+    place_particles,
+    read_particles,
+    silverman_bandwidth,
+)
 from ergosearch.mesh.fvmesh import FvMesh
 
 __all__ = ["DriftStart", "loss_epoch", "target_epoch", "drift_start", "target_bandwidth", "IN_WATER", "OUTSIDE", "ASHORE"]

@@ -32,7 +32,7 @@ def parse_iso(value: object) -> str:
     else:
         raise ValueError(f"not an ISO 8601 date-time: {value!r} (e.g. 2026-07-14T03:30:00Z)")
     if d.tzinfo is not None:
-        d = d.astimezone(_dt.timezone.utc).replace(tzinfo=None)
+        d = d.astimezone(_dt.UTC).replace(tzinfo=None)
     text = d.isoformat(timespec="microseconds" if d.microsecond else "seconds")
     return text + "Z"
 

@@ -13,9 +13,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from foamlib import FoamFieldFile, FoamFile
 
 from ergosearch.domain.terms import CaseFileError
-from foamlib import FoamFieldFile, FoamFile
 
 __all__ = [
     "CaseFileError",

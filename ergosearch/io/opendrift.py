@@ -31,12 +31,12 @@ import shapely
 from scipy.spatial import cKDTree
 
 from ergosearch.domain.epoch import iso, seconds_since
+from ergosearch.domain.geometry import Domain
 from ergosearch.domain.terms import CaseFileError
 from ergosearch.io.netcdf import open_netcdf
-from ergosearch.domain.geometry import Domain
 
-__all__ = ["DriftParticles", "LEEWAY_VARIABLES", "read_particles", "first_time", "place_particles", "kde_density", "silverman_bandwidth",
-           "KERNEL_CUTOFF", "IN_WATER", "OUTSIDE", "ASHORE"]
+__all__ = ["DriftParticles", "LEEWAY_VARIABLES", "read_particles", "first_time", "place_particles", "kde_density",
+           "silverman_bandwidth", "KERNEL_CUTOFF", "IN_WATER", "OUTSIDE", "ASHORE"]
 
 KERNEL_CUTOFF = 4.0  # the kernel is truncated at this many bandwidths
 _TIME_TOL = 1e-3     # s: a requested time this close to an output time takes that time's positions

@@ -18,10 +18,9 @@ import numpy as np
 import shapely
 from scipy import ndimage
 
-from ergosearch.domain.terms import CaseFileError
-
-from ergosearch.io.foamio import read_faces, read_list, write_list
 from ergosearch.domain.geometry import Domain
+from ergosearch.domain.terms import CaseFileError
+from ergosearch.io.foamio import read_faces, read_list, write_list
 
 __all__ = ["Patch", "FvMesh", "structured_mesh", "read_polymesh", "write_polymesh", "infer_grid"]
 

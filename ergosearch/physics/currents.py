@@ -22,11 +22,11 @@ import numpy as np
 
 from ergosearch.domain.epoch import iso, seconds_since
 from ergosearch.domain.geometry import Projection
-from ergosearch.io.cfcurrents import TIME_TOL, CurrentGrid, sample_grid
 from ergosearch.domain.terms import CaseFileError
+from ergosearch.io.cfcurrents import TIME_TOL, CurrentGrid, sample_grid
 from ergosearch.mesh.femmesh import FemMesh
-from ergosearch.physics.flow import Projector, cell_velocity, interpolate_to_faces, mean_speed, project, uniform_flux
 from ergosearch.mesh.fvmesh import FvMesh
+from ergosearch.physics.flow import Projector, cell_velocity, interpolate_to_faces, mean_speed, project, uniform_flux
 from ergosearch.physics.stokes import lid_driven_stokes
 
 __all__ = ["Snapshots", "cavity_flow", "lattice_flow", "channel_flow", "currents_on_mesh", "CurrentsReport", "M2_PERIOD"]

@@ -44,7 +44,8 @@ class FluxReport:
     max_flux: float  # m^3/s
 
     def __str__(self) -> str:
-        return f"largest cell imbalance {self.before:.2e} -> {self.after:.2e} of the largest face flux ({self.max_flux:.3e} m^3/s)"
+        return (f"largest cell imbalance {self.before:.2e} -> {self.after:.2e} "
+                f"of the largest face flux ({self.max_flux:.3e} m^3/s)")
 
 
 def open_faces(mesh: FvMesh) -> np.ndarray:

@@ -41,13 +41,13 @@ from itertools import combinations
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.spatial import cKDTree
 from scipy.sparse.linalg import splu
+from scipy.spatial import cKDTree
 from skfem import Basis, ElementTriP1, MeshTri, asm
-
-from ergosearch.mesh.femmesh import FemMesh, PointLocator
 from skfem.models.poisson import laplace
 from skfem.models.poisson import mass as mass_form
+
+from ergosearch.mesh.femmesh import FemMesh, PointLocator
 
 try:  # optional: a supernodal Cholesky is faster than SuperLU where it is installed
     from sksparse.cholmod import cholesky as _cholmod

@@ -37,8 +37,8 @@ from functools import lru_cache
 import numpy as np
 from scipy.special import erf
 
-__all__ = ["sensing_rate", "sensor_reach", "check_sensor", "peak_rate", "crossing_time", "RATES", "Sensing", "point_exposure", "pair_exposure",
-           "apply_sink"]
+__all__ = ["sensing_rate", "sensor_reach", "check_sensor", "peak_rate", "crossing_time", "RATES", "Sensing", "point_exposure",
+           "pair_exposure", "apply_sink"]
 
 N_GL = 24  # Gauss-Legendre nodes per inside window of a turning gaussian, per 5 sigma of radius
 STRAIGHT = 1e-9  # |omega| * dt (rad) below which an arc is flown as a straight line

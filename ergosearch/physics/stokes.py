@@ -17,16 +17,15 @@ ramps from 0 at the corner to the lid value at the edge midpoint.
 from __future__ import annotations
 
 import numpy as np
+import skfem
 from scipy.sparse import bmat, coo_matrix, csr_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.sparse.linalg import LinearOperator, cg, splu, spsolve
-import skfem
-from skfem import (Basis, BilinearForm, ElementTriP1, ElementTriP2,
-                   ElementVector, MeshTri, asm)
+from skfem import Basis, BilinearForm, ElementTriP1, ElementTriP2, ElementVector, MeshTri, asm
 from skfem.helpers import div, grad
+from skfem.models.poisson import laplace, mass
 
 from ergosearch.mesh.femmesh import PointLocator
-from skfem.models.poisson import laplace, mass
 
 __all__ = ["lid_driven_stokes", "StokesFlow", "PointLocator"]
 

@@ -2,10 +2,11 @@
 
 `dm/dt = D lap(m) - div(w m) - Gamma m` on the cells of any one-cell-thick polyMesh, with the
 face fluxes F (m^3/s, owner -> neighbour; out of the domain on boundary faces) of a
-divergence-free flow, interpolated linearly in time between flow snapshots (clamped outside).
+divergence-free flow (or, with `divergent`, of the current plus a leeway that need not be),
+interpolated linearly in time between flow snapshots (clamped outside).
 
 Two advection schemes (`scheme`): "linear", below, the scheme of OpenFOAM's linearUpwind (the
-paper's) on any polyMesh; and "weno5" (ergosearch/weno.py, the default of a run on lattices):
+paper's) on any polyMesh; and "weno5" (`physics.weno`, the default of a run on lattices):
 fifth-order WENO-Z with SSP-RK3, positive and conservative, which carries m round a vortex for many
 turns without the smearing and phase error of any second-order scheme. Both share the boundaries,
 the diffusion and the mass budget below.
@@ -50,14 +51,13 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
+from ergosearch.mesh.fvmesh import FvMesh
 from ergosearch.physics.budget import checked_field, sense
 from ergosearch.physics.flow import imbalance, open_faces, wall_faces
 from ergosearch.physics.threads import ThreadChoice
 from ergosearch.physics.upwind import gen_advance, lat_advance
-from ergosearch.mesh.fvmesh import FvMesh
 from ergosearch.physics.weno import WenoLattice
 
 __all__ = ["Transport", "CFL_LIMIT", "DIVERGENCE_TOLERANCE"]

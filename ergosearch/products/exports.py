@@ -33,12 +33,11 @@ from scipy.spatial import cKDTree
 
 from ergosearch import __version__
 from ergosearch.case.folder import Case
+from ergosearch.case.output import read_csv, written_times
 from ergosearch.case.rules import domain_from_settings
 from ergosearch.domain.epoch import iso
 from ergosearch.domain.terms import CaseFileError
 from ergosearch.io.foamio import read_field
-from ergosearch.case.output import read_csv
-from ergosearch.case.output import written_times
 
 __all__ = ["is_geographic", "geographic_case", "read_agents", "flights_of", "clock_text", "atomic_write",
            "trajectories", "write_trajectories_geojson", "write_m_netcdf", "lonlat_grid", "COORD_DECIMALS"]
@@ -217,7 +216,7 @@ def write_m_netcdf(case_path: str | Path, out: str | Path | None = None, spacing
         t_note = ("the case has no mission.loss_time: times are seconds from the loss of the targets, "
                   "which is put at 1970-01-01 00:00:00 UTC")
     crs_name = s["domain"]["crs"]
-    now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+    now = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
     ds = xr.Dataset(
         {
             "m": (("time", "lat", "lon"), m, {
@@ -230,7 +229,9 @@ def write_m_netcdf(case_path: str | Path, out: str | Path | None = None, spacing
                 "long_name": f"area of the grid cell projected to {crs_name}", "standard_name": "cell_area",
                 "units": "m2", "grid_mapping": "crs"}),
             "remaining": (("time",), remaining, {
-                "long_name": "integral of m over the water on the finite-volume mesh (1 - eta, less what was lost before the search)", "units": "1"}),
+                "long_name": "integral of m over the water on the finite-volume mesh "
+                             "(1 - eta, less what was lost before the search)",
+                "units": "1"}),
             "crs": ((), np.int32(0), {
                 "grid_mapping_name": "latitude_longitude", "longitude_of_prime_meridian": 0.0,
                 "semi_major_axis": _WGS84_A, "inverse_flattening": 1.0 / _WGS84_F,
@@ -255,7 +256,8 @@ def write_m_netcdf(case_path: str | Path, out: str | Path | None = None, spacing
             "case_crs": crs_name,
         },
     )
-    enc = {"m": {"_FillValue": np.nan, "zlib": True, "complevel": 4, "shuffle": True}, "cell_area": {"_FillValue": None}, "remaining": {"_FillValue": None},
+    enc = {"m": {"_FillValue": np.nan, "zlib": True, "complevel": 4, "shuffle": True}, "cell_area": {"_FillValue": None},
+           "remaining": {"_FillValue": None},
            "time": {"_FillValue": None, "dtype": "float64"}, "lat": {"_FillValue": None},
            "lon": {"_FillValue": None}}
     return atomic_write(out, lambda p: ds.to_netcdf(p, format="NETCDF4", encoding=enc))

@@ -27,9 +27,9 @@ from xml.sax.saxutils import escape
 
 import numpy as np
 
-from ergosearch.products.exports import atomic_write, clock_text, flights_of, geographic_case, read_agents
 from ergosearch.case.rules import domain_from_settings
 from ergosearch.domain.epoch import iso
+from ergosearch.products.exports import atomic_write, clock_text, flights_of, geographic_case, read_agents
 
 __all__ = ["FlightPlan", "flight_plans", "write_flight_plans", "thin"]
 

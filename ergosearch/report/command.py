@@ -26,8 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ergosearch.case.layout import time_name
-from ergosearch.report import figures
-from ergosearch.report import animation
+from ergosearch.report import animation, figures
 from ergosearch.report.run import Progress, Run
 from ergosearch.report.vtk import write_vtk
 

@@ -15,13 +15,14 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import shapely  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.font_manager import FontProperties  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import PathPatch  # noqa: E402
 from matplotlib.path import Path as MplPath  # noqa: E402
-from matplotlib.font_manager import FontProperties  # noqa: E402
 from matplotlib.ticker import FuncFormatter, MaxNLocator  # noqa: E402
-from ergosearch.products.exports import clock_text  # noqa: E402
+
 from ergosearch.domain.terms import COMPONENTS, DETECTED, LEFT, STRANDED, WATER  # noqa: E402
+from ergosearch.products.exports import clock_text  # noqa: E402
 
 if TYPE_CHECKING:
     from ergosearch.report.run import Frame, Run

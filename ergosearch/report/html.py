@@ -31,9 +31,9 @@ from matplotlib import colormaps
 from matplotlib.image import imsave
 from scipy.spatial import cKDTree
 
+from ergosearch.case.output import read_start, read_time
 from ergosearch.domain.terms import DETECTED
 from ergosearch.products.exports import COORD_DECIMALS, atomic_write, clock_text, geographic_case, trajectories
-from ergosearch.case.output import read_start, read_time
 from ergosearch.report.run import Run
 
 __all__ = ["write_html", "MAX_FRAMES", "ASSETS"]

@@ -7,10 +7,10 @@ Times are in s, lengths in m, m and u in 1/m^2.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import shapely
@@ -138,7 +138,7 @@ class Run:
 
     @cached_property
     def potential(self) -> Potential:
-        """The run's HEDAC potential (the search's own rule, `search.setup.make_potential`)."""
+        """The run's HEDAC potential (the search's own rule, `search.assembly.make_potential`)."""
         return make_potential(self.case, self.settings)
 
     @cached_property

@@ -77,7 +77,7 @@ class Swarm:
         self.x, self.y, self.theta, self.omega = (np.array(a, dtype=float) for a in (x, y, theta, omega))
 
     @classmethod
-    def at(cls, n: int, xy: tuple[float, float]) -> "Swarm":
+    def at(cls, n: int, xy: tuple[float, float]) -> Swarm:
         """n agents at rest at xy (m), heading +x."""
         return cls(np.full(n, xy[0]), np.full(n, xy[1]), np.zeros(n), np.zeros(n))
 
@@ -88,5 +88,5 @@ class Swarm:
         return {"x": self.x.tolist(), "y": self.y.tolist(), "theta": self.theta.tolist(), "omega": self.omega.tolist()}
 
     @classmethod
-    def from_state(cls, d: dict) -> "Swarm":
+    def from_state(cls, d: dict) -> Swarm:
         return cls(*(np.array(d[k], dtype=float) for k in ("x", "y", "theta", "omega")))

@@ -35,7 +35,6 @@ clearance > R from the boundary lies in the water because the agent on it does.
 
 from __future__ import annotations
 
-
 import numpy as np
 import shapely
 from scipy.spatial import cKDTree

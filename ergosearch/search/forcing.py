@@ -25,14 +25,21 @@ import numpy as np
 
 from ergosearch.case.folder import Case
 from ergosearch.case.rules import domain_from_settings
-from ergosearch.domain.terms import SettingsError
 from ergosearch.domain.epoch import seconds_since
+from ergosearch.domain.terms import SettingsError
 from ergosearch.io.cfcurrents import read_currents
 from ergosearch.io.opendrift import first_time
 from ergosearch.physics.currents import currents_on_mesh
 from ergosearch.physics.flow import interpolate_to_faces
-from ergosearch.physics.leeway import (LeewayClass, LeewayEnsemble, jibe_rate, leeway_class, leeway_classes,
-                                       leeway_diffusion, mean_leeway)
+from ergosearch.physics.leeway import (
+    LeewayClass,
+    LeewayEnsemble,
+    jibe_rate,
+    leeway_class,
+    leeway_classes,
+    leeway_diffusion,
+    mean_leeway,
+)
 from ergosearch.physics.sampler import FlowSampler
 
 __all__ = ["Forcing", "forcing_of_run", "file_coefficients", "coefficients_born"]

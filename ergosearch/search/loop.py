@@ -18,15 +18,15 @@ uninterrupted run (`search.state`).
 from __future__ import annotations
 
 import time as _time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
 from ergosearch.case import settings as settings_mod
-from ergosearch.case.folder import Case
 from ergosearch.case.foamfiles import check_control_dict
+from ergosearch.case.folder import Case
 from ergosearch.case.lock import CaseLock
 from ergosearch.case.output import CsvLog, TimeState, clear_after, write_start, write_targets, write_time
 from ergosearch.domain.terms import AGENTS, METRICS, TIMING, AgentRow, MetricsRow, TimingRow

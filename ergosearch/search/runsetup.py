@@ -10,10 +10,11 @@ Units: SI (m, s, m/s, rad/s, m^2/s), positions in the case frame.
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cached_property
 from types import MappingProxyType
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 import yaml

@@ -10,8 +10,8 @@ metrics.csv covers from the start; a state of another set-up is refused.
 from __future__ import annotations
 
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 from ergosearch.case.layout import CaseLayout, time_name
 from ergosearch.case.output import TimeState, covered_until, read_time, written_times

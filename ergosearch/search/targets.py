@@ -94,10 +94,6 @@ class Targets:
         return int(np.count_nonzero(self.status == LEFT))
 
     @property
-    def n_stranded(self) -> int:
-        return int(np.count_nonzero(self.status == STRANDED))
-
-    @property
     def n_water(self) -> int:
         return int(np.count_nonzero(self.status == WATER))
 

@@ -2,8 +2,7 @@
 and the checks of the paper's lambda pattern."""
 
 from ergosearch.sweep.checks import Check, check_acceptance
-from ergosearch.sweep.points import (ERROR_FILE, LAMBDAS, MARKER, METHODS, Point, SweepError, make_points,
-                                     point_name)
+from ergosearch.sweep.points import ERROR_FILE, LAMBDAS, MARKER, METHODS, Point, SweepError, make_points, point_name
 from ergosearch.sweep.results import CSV_COLUMNS, read_csv
 from ergosearch.sweep.runner import SweepResult, dask_client, run_point, run_sweep
 

@@ -19,23 +19,24 @@ import math
 import os
 import shutil
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
 from ergosearch.case import settings as settings_mod
 from ergosearch.case.builder import SETUP_HEADER, build_case
-from ergosearch.case.folder import Case
 from ergosearch.case.foamfiles import write_system
+from ergosearch.case.folder import Case
 from ergosearch.case.layout import CaseLayout, time_name
 from ergosearch.case.lock import CaseLock
 from ergosearch.case.output import clear_after, last_time, latest_time
 from ergosearch.physics.flow import cell_velocity, mean_speed
 from ergosearch.search.runsetup import Steps
 
-__all__ = ["LAMBDAS", "METHODS", "BASE", "MARKER", "ERROR_FILE", "SweepError", "lambda_name", "point_name", "Point", "nominal_flow", "make_points", "write_json", "read_json", "ensure_base", "prepare_point", "is_finished"]
+__all__ = ["LAMBDAS", "METHODS", "BASE", "MARKER", "ERROR_FILE", "SweepError", "lambda_name", "point_name", "Point",
+           "nominal_flow", "make_points", "write_json", "read_json", "ensure_base", "prepare_point", "is_finished"]
 
 
 LAMBDAS = (0.25, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0, 200.0, 500.0, 1000.0)

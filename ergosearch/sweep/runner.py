@@ -21,11 +21,12 @@ import sys
 import time
 import traceback
 import uuid
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Iterator, Sequence
+from typing import Any
 
 import numpy as np
 from rich.console import Console
@@ -36,8 +37,21 @@ from ergosearch.case.layout import CaseLayout
 from ergosearch.case.lock import CaseBusy
 from ergosearch.case.output import last_time, read_csv
 from ergosearch.runtime import cores
-from ergosearch.sweep.points import (BASE, ERROR_FILE, LAMBDAS, MARKER, METHODS, Point, SweepError, ensure_base,
-                                     is_finished, make_points, prepare_point, read_json, write_json)
+from ergosearch.sweep.points import (
+    BASE,
+    ERROR_FILE,
+    LAMBDAS,
+    MARKER,
+    METHODS,
+    Point,
+    SweepError,
+    ensure_base,
+    is_finished,
+    make_points,
+    prepare_point,
+    read_json,
+    write_json,
+)
 from ergosearch.sweep.results import CSV_NAME, PNG_NAME, collect, plot, write_csv
 
 __all__ = ["run_sweep", "run_point", "dask_client", "SweepResult", "THREAD_ENV"]
@@ -95,7 +109,7 @@ def run_point(path: str, params: dict, restart: bool) -> dict:
                       detected=summary.detected, outflow=summary.outflow, steps=summary.steps,
                       wall_seconds=time.perf_counter() - t0, step_seconds=float(np.sum(total)),
                       resumed_from=summary.resumed_from, max_step_seconds=summary.max_step_seconds,
-                      finished=datetime.now(timezone.utc).isoformat(timespec="seconds"), host=socket.gethostname(),
+                      finished=datetime.now(UTC).isoformat(timespec="seconds"), host=socket.gethostname(),
                       numba_threads=__import__("numba").get_num_threads())
         write_json(case_path / MARKER, marker)
         (case_path / ERROR_FILE).unlink(missing_ok=True)
@@ -217,8 +231,7 @@ def run_sweep(lambdas: Sequence[float] = LAMBDAS, methods: Sequence[str] = METHO
 
 def _run_on(client: Any, todo: list[tuple[Point, bool]], root: Path, result: SweepResult, console: Console) -> None:
     from distributed import as_completed
-    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn, \
-        TimeRemainingColumn
+    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     token = uuid.uuid4().hex[:8]
     order = sorted(todo, key=lambda item: item[0].cost(), reverse=True)   # longest first: shorter makespan

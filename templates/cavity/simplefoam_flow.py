@@ -31,7 +31,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parents[1]))  # the source checkout
 
-from ergosearch.case.openfoam import BASHRC, run  # noqa: E402
+from ergosearch.case.openfoam import run  # noqa: E402
 from ergosearch.case.rules import domain_from_settings  # noqa: E402
 from ergosearch.case.settings import validate  # noqa: E402
 from ergosearch.case.templates import template_settings  # noqa: E402
@@ -140,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
     grid = infer_grid(mesh)
     y_lid = float(domain.outer.bounds[3])
     work = args.work or Path(tempfile.mkdtemp(prefix="cavity-simplefoam-"))
-    t0 = _dt.datetime.now(_dt.timezone.utc)
+    t0 = _dt.datetime.now(_dt.UTC)
     if not args.reuse:
         shutil.rmtree(work, ignore_errors=True)
         work.mkdir(parents=True)
@@ -152,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
         print(log[-3000:])
         raise SystemExit("simpleFoam did not finish")
     clock = re.findall(r"ClockTime = ([0-9.]+) s", log)
-    seconds = float(clock[-1]) if clock else (_dt.datetime.now(_dt.timezone.utc) - t0).total_seconds()
+    seconds = float(clock[-1]) if clock else (_dt.datetime.now(_dt.UTC) - t0).total_seconds()
     times = sorted(float(d.name) for d in work.iterdir() if re.fullmatch(r"[0-9.]+", d.name) and float(d.name) > 0)
     last = times[-1]
     tname = f"{last:g}"
@@ -163,7 +163,8 @@ def main(argv: list[str] | None = None) -> int:
         d = np.linalg.norm(u[:, :2] - u_prev[:, :2], axis=1)
         sp = np.linalg.norm(u[:, :2], axis=1)
         change = (f"- change of U from iteration {times[-2]:g} to {tname}: max {d.max():.2e} m/s "
-                  f"({d.max() / sp.max():.1e} of the largest speed), area mean {float(d @ mesh.cell_areas) / float(sp @ mesh.cell_areas):.1e} of the mean speed\n")
+                  f"({d.max() / sp.max():.1e} of the largest speed), "
+                  f"area mean {float(d @ mesh.cell_areas) / float(sp @ mesh.cell_areas):.1e} of the mean speed\n")
     converged = "SIMPLE solution converged" in log
     version = re.search(r"OPENFOAM=(\d+)", log)
     version = f"v{version.group(1)}" if version else "(version not in the log)"
@@ -172,6 +173,9 @@ def main(argv: list[str] | None = None) -> int:
     np.savez_compressed(OUT_NPZ, u=u[:, :2], x0=grid["x0"], y0=grid["y0"], h=grid["h"], nx=grid["nx"], ny=grid["ny"],
                         i=grid["i"], j=grid["j"], lid_speed=LID_SPEED, nu=NU)
     speed = np.linalg.norm(u[:, :2], axis=1)
+    ending = ("converged to the residual control (p 1e-5, U 1e-6, k/omega 1e-5)" if converged
+              else "stopped at the iteration limit (residual control not reached)")
+    mean_speed = float(speed @ mesh.cell_areas / mesh.cell_areas.sum())
     OUT_NOTE.write_text(f"""# simplefoam_U.npz — the cavity flow of scenario 1, computed by real OpenFOAM
 
 Made by `templates/cavity/simplefoam_flow.py` (`make cavity-flow`) on {t0:%Y-%m-%d} in {seconds / 60:.1f} min.
@@ -187,9 +191,9 @@ Made by `templates/cavity/simplefoam_flow.py` (`make cavity-flow`) on {t0:%Y-%m-
 - nu = {NU:g} m^2/s: Re = U_lid L / nu = {LID_SPEED / NU:.0f}
 - schemes: div(phi,U) bounded Gauss linearUpwind, k and omega bounded Gauss limitedLinear 1,
   Gauss linear corrected Laplacians; p GAMG, U/k/omega smoothSolver symGaussSeidel
-- iterations: {tname} of at most {args.iterations}; {"converged to the residual control (p 1e-5, U 1e-6, k/omega 1e-5)" if converged else "stopped at the iteration limit (residual control not reached)"}
+- iterations: {tname} of at most {args.iterations}; {ending}
 - initial residuals (first -> last): {"; ".join(f"{k} {a:.2e} -> {b:.2e}" for k, (a, b) in sorted(r.items()))}
-{change}- the field: cell velocities (x, y) in m/s, unscaled; mean speed {float(speed @ mesh.cell_areas / mesh.cell_areas.sum()):.4g} m/s,
+{change}- the field: cell velocities (x, y) in m/s, unscaled; mean speed {mean_speed:.4g} m/s,
   max {float(speed.max()):.4g} m/s. `init cavity` interpolates it onto the case's mesh and scales it
   to flow.mean_speed (the paper: 3e-4 m/s).
 

@@ -12,10 +12,9 @@ import pytest
 from ergosearch.case.builder import build_case
 from ergosearch.case.folder import Case
 from ergosearch.case.templates import template_dir
-from ergosearch.physics.flow import cell_velocity, interpolate_to_faces
-from ergosearch.domain.terms import CaseFileError
+from ergosearch.domain.terms import CaseFileError, SettingsError
 from ergosearch.io.foamio import read_dict, read_field, write_field
-from ergosearch.domain.terms import SettingsError
+from ergosearch.physics.flow import cell_velocity
 
 ROOT = Path(__file__).resolve().parents[2]
 

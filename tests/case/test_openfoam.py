@@ -8,9 +8,9 @@ import pytest
 
 from ergosearch.case.folder import Case
 from ergosearch.case.layout import time_name
+from ergosearch.case.openfoam import copy_case, prepare_scalar_transport, read_T, run
 from ergosearch.io.foamio import read_field, write_dict
 from ergosearch.mesh.fvmesh import read_polymesh
-from ergosearch.case.openfoam import copy_case, prepare_scalar_transport, read_T, run
 
 pytestmark = pytest.mark.openfoam
 
@@ -23,7 +23,7 @@ def test_checkmesh_accepts_the_template(template, request, openfoam):
     assert "Mesh OK." in out.stdout, out.stdout[-3000:]
     cells = int(re.search(r"cells:\s+(\d+)", out.stdout).group(1))
     assert cells == Case(case).mesh.n_cells
-    assert "hexahedra:     %d" % cells in out.stdout  # every cell a hexahedron, one cell thick
+    assert f"hexahedra:     {cells:d}" in out.stdout  # every cell a hexahedron, one cell thick
 
 
 def _set_times(case, end, write):

@@ -3,9 +3,9 @@ from pathlib import Path
 import pytest
 
 from ergosearch import docs
+from ergosearch.case.settings import SCHEMA, apply_overrides, load, validate
 from ergosearch.case.templates import TEMPLATES, template_settings
 from ergosearch.domain.terms import SettingsError
-from ergosearch.case.settings import SCHEMA, apply_overrides, load, validate
 
 
 @pytest.mark.parametrize("name", TEMPLATES)
@@ -37,7 +37,8 @@ def test_defaults_fill_missing_keys():
     ({"domain": {"size": [1.0]}}, r"domain\.size: must be a pair \[x, y\] of numbers"),
     ({"domain": {"kind": "geojson", "bbox": [14.3, 44.6, 14.2, 44.7]}}, r"domain\.bbox: must be \[lon_min"),
     ({"targets": {"areas": [{"kind": "gaussian", "centre": [0.5, 0.5]}]}}, r"targets\.areas\.0: a gaussian area needs"),
-    ({"targets": {"areas": [{"kind": "uniform", "polygon": [[0, 0], [1, 0]]}]}}, r"targets\.areas\.0\.polygon: must be a list of at least 3"),
+    ({"targets": {"areas": [{"kind": "uniform", "polygon": [[0, 0], [1, 0]]}]}},
+     r"targets\.areas\.0\.polygon: must be a list of at least 3"),
     ({"transport": {"drift_error": {"e": 330}}}, r"transport\.drift_error: must be \{e"),
     ({"agents": {"count": 2, "start": [[0.1, 0.1, 0.0]]}}, r"agents\.start: must be null or 2 triples"),
     ({"control": {"duration": 0.1}}, r"control\.duration: must be >= control\.dt"),

@@ -2,11 +2,11 @@ import numpy as np
 import pytest
 import shapely
 
-from ergosearch.domain.areas import area_density, initial_density, sample_targets
-from ergosearch.case.templates import template_settings
-from ergosearch.mesh.fvmesh import structured_mesh
-from ergosearch.domain.geometry import rectangle_domain
 from ergosearch.case.settings import validate
+from ergosearch.case.templates import template_settings
+from ergosearch.domain.areas import area_density, initial_density, sample_targets
+from ergosearch.domain.geometry import rectangle_domain
+from ergosearch.mesh.fvmesh import structured_mesh
 
 
 @pytest.fixture(scope="module")

@@ -6,17 +6,17 @@ import numpy as np
 import pytest
 import shapely
 import yaml
+from datafiles import SMALL_UNIJE
 from typer.testing import CliRunner
 
-from datafiles import SMALL_UNIJE
-from ergosearch.domain.areas import sample_targets
 from ergosearch.case.builder import build_case
 from ergosearch.case.folder import Case
 from ergosearch.case.rules import areas_in_metres, domain_from_settings
+from ergosearch.case.settings import validate
 from ergosearch.cli import app
+from ergosearch.domain.areas import sample_targets
 from ergosearch.domain.geojson import read_geojson_area, read_geojson_point
 from ergosearch.domain.terms import SettingsError
-from ergosearch.case.settings import validate
 
 # a search area in the channel with a hole (an area already searched), and a second part
 OUTER = [[14.300, 44.630], [14.330, 44.630], [14.330, 44.660], [14.300, 44.660], [14.300, 44.630]]

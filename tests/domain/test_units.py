@@ -6,9 +6,8 @@ from __future__ import annotations
 import pytest
 import yaml
 
-from ergosearch.domain.terms import SettingsError
-
 from ergosearch.case.settings import apply_overrides, validate
+from ergosearch.domain.terms import SettingsError
 from ergosearch.domain.units import iso_duration, to_si
 
 

@@ -3,15 +3,15 @@
 import numpy as np
 import pyproj
 import pytest
+from datafiles import SMALL_UNIJE, T0, cf_currents, cmems_currents
 from typer.testing import CliRunner
 
-from datafiles import SMALL_UNIJE, T0, cf_currents, cmems_currents
 from ergosearch.case.builder import build_case
 from ergosearch.case.folder import Case
-from ergosearch.io.cfcurrents import read_currents
 from ergosearch.cli import app
-from ergosearch.physics.flow import imbalance, interpolate_to_faces, uniform_flux
 from ergosearch.domain.terms import CaseFileError
+from ergosearch.io.cfcurrents import read_currents
+from ergosearch.physics.flow import imbalance, interpolate_to_faces, uniform_flux
 
 SMALL_CAVITY = ["mesh.fvm_cell_size=0.05", "mesh.fem_size=0.1"]
 

@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 
 from ergosearch.domain.terms import CaseFileError
-
 from ergosearch.io.foamio import read_dict, read_field, read_list, write_dict, write_field, write_list
 
 BND = {"walls": {"type": "zeroGradient"}, "frontAndBack": {"type": "empty"}}

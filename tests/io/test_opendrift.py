@@ -4,16 +4,16 @@ import numpy as np
 import pytest
 import shapely
 import xarray as xr
+from datafiles import SMALL_UNIJE, T0, opendrift_trajectories
 from typer.testing import CliRunner
 
-from datafiles import SMALL_UNIJE, T0, opendrift_trajectories
-from ergosearch.products import write_run_products
 from ergosearch.case.builder import build_case
 from ergosearch.case.folder import Case
 from ergosearch.case.rules import domain_from_settings
 from ergosearch.cli import app
 from ergosearch.domain.terms import CaseFileError
-from ergosearch.io.opendrift import ASHORE, IN_WATER, OUTSIDE, KERNEL_CUTOFF, kde_density, read_particles, silverman_bandwidth
+from ergosearch.io.opendrift import ASHORE, IN_WATER, KERNEL_CUTOFF, OUTSIDE, kde_density, read_particles, silverman_bandwidth
+from ergosearch.products import write_run_products
 
 LAND = (14.3627, 44.6608)  # on Losinj, inside the unije box
 
@@ -88,7 +88,7 @@ def test_the_search_starts_from_the_files_particles(case, track):
     assert "leeway.nc at 2026-07-14T03:00:00Z (t = 10800 s): 300 of 300 particles seeded" in note
     assert f"{wet.sum()} in the water ({100 * wet.sum() / 300:.1f} %, m0)" in note
     assert f"5 outside the domain ({100 * 5 / 300:.1f} %, booked as outflow)" in note
-    assert f"the drift model stranded 10 and deactivated 0" in note
+    assert "the drift model stranded 10 and deactivated 0" in note
     # drawn for the search: targets.count of them, without replacement (or all, and the rest again)
     some, where, _ = c.target_positions(200, np.random.default_rng(1))
     from collections import Counter
@@ -219,7 +219,8 @@ def test_m_nc_starts_at_the_targets_time_not_at_the_loss(case, tmp_path):
     path = tmp_path / "c"
     shutil.copytree(case.path, path)
     c = Case(path)
-    Search(c, effective_settings(c, None, ["control.duration=11400"])).run(restart=True, products=write_run_products)  # 10 min of search
+    Search(c, effective_settings(c, None, ["control.duration=11400"])).run(
+        restart=True, products=write_run_products)  # 10 min of search
     out = write_m_netcdf(path, tmp_path / "m.nc")
     with netCDF4.Dataset(out) as ds:
         t = netCDF4.num2date(ds["time"][:], ds["time"].units, only_use_cftime_datetimes=False)

@@ -77,6 +77,7 @@ def test_opendrift_s_spread_after_6_h_is_the_published_coefficients_spread():
 
 def test_a_case_from_the_real_file_takes_its_objects_coefficients(tmp_path):
     from datafiles import SMALL_UNIJE
+
     from ergosearch.case.builder import build_case
     from ergosearch.case.folder import Case
     from ergosearch.search.loop import Search, effective_settings

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ergosearch.mesh.femmesh import FemMesh, read_msh, triangle_areas, triangulate, write_msh
 from ergosearch.domain.geometry import geojson_domain, rectangle_domain
+from ergosearch.mesh.femmesh import FemMesh, read_msh, triangle_areas, triangulate, write_msh
 
 CAVITY_SIZE = 0.0105  # m, default cavity resolution (~10k nodes)
 UNIJE_SIZE = 113.0  # m, default unije resolution (~9.4k nodes, ~18.3k triangles)

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
+from ergosearch.domain.geometry import rectangle_domain
 from ergosearch.domain.terms import CaseFileError
 from ergosearch.mesh.fvmesh import FvMesh, read_polymesh, structured_mesh, write_polymesh
-from ergosearch.domain.geometry import rectangle_domain
 
 
 @pytest.fixture(scope="module")

@@ -69,8 +69,8 @@ def test_the_shipped_simplefoam_flow_is_put_on_any_cavity_mesh(tmp_path):
     field itself, scaled; on a coarser mesh (--set mesh.fvm_cell_size) the same flow, interpolated;
     both scaled to flow.mean_speed; another domain is refused."""
     from ergosearch.case.builder import build_case
-    from ergosearch.domain.terms import SettingsError
     from ergosearch.case.templates import shipped_flow, template_dir
+    from ergosearch.domain.terms import SettingsError
     from ergosearch.io.foamio import read_field
 
     field = shipped_flow(template_dir("cavity"))

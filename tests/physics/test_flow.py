@@ -1,10 +1,18 @@
 import numpy as np
 import pytest
 
-from ergosearch.physics.flow import (cell_velocity, divergence, imbalance, interpolate_to_faces, open_faces, project,
-                             uniform_flux, wall_faces)
-from ergosearch.mesh.fvmesh import FvMesh, structured_mesh
 from ergosearch.domain.geometry import rectangle_domain
+from ergosearch.mesh.fvmesh import FvMesh, structured_mesh
+from ergosearch.physics.flow import (
+    cell_velocity,
+    divergence,
+    imbalance,
+    interpolate_to_faces,
+    open_faces,
+    project,
+    uniform_flux,
+    wall_faces,
+)
 
 
 @pytest.fixture(scope="module")
@@ -50,8 +58,9 @@ def test_uniform_flow_is_reconstructed_exactly_on_a_sheared_mesh(cavity):
 
 def open_box(h=0.05):
     # a channel with an island: water box with open edges, a square island in the middle
-    from ergosearch.domain.geometry import Domain
     import shapely
+
+    from ergosearch.domain.geometry import Domain
     box = shapely.box(0, 0, 2, 1)
     island = shapely.box(0.8, 0.3, 1.2, 0.7)
     dom = Domain(water=box.difference(island), outer=box, outer_patch="openSea", outer_is_wall=False,

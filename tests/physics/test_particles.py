@@ -8,16 +8,15 @@ import math
 import numpy as np
 import pytest
 import shapely
+from test_transport import gaussian_averages, open_square, stream_flux
 
-from ergosearch.physics.flow import uniform_flux
-from ergosearch.mesh.fvmesh import structured_mesh
 from ergosearch.domain.geometry import Domain
+from ergosearch.mesh.fvmesh import structured_mesh
+from ergosearch.physics.flow import uniform_flux
 from ergosearch.physics.particles import ParticleField
 from ergosearch.physics.sampler import FlowSampler
-from ergosearch.search.targets import Targets
 from ergosearch.physics.transport import Transport
-from test_transport import gaussian_averages, open_square, stream_flux
-from test_weno import rotated_gaussian
+from ergosearch.search.targets import Targets
 
 
 def boxes(mesh, m, n=20):
@@ -44,7 +43,8 @@ def test_seeding_reproduces_m0_exactly():
 
 def test_a_gaussian_round_a_sheared_vortex_stays_on_its_streamlines():
     # differential rotation (a Lamb-Oseen-like vortex): the grid schemes smear m across the streamlines,
-    # the particles keep each streamline's probability: radial distribution after 60 s (3 turns at the blob, 8 at the core) against exact
+    # the particles keep each streamline's probability: radial distribution after 60 s (3 turns at the blob, 8 at the core)
+    # against exact
     mesh = open_square(1.0, 0.01)
     a, W = 0.15, 0.8
     from scipy.special import expi

@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 import ergosearch.physics.potential as potential_mod
-from ergosearch.mesh import femmesh
-from ergosearch.physics import stokes
 from ergosearch.case.builder import build_case
 from ergosearch.case.folder import Case
+from ergosearch.domain.geometry import rectangle_domain
+from ergosearch.mesh import femmesh
 from ergosearch.mesh.femmesh import triangulate
 from ergosearch.mesh.fvmesh import structured_mesh
-from ergosearch.domain.geometry import rectangle_domain
+from ergosearch.physics import stokes
 from ergosearch.physics.potential import PROJECTIONS, Potential
 
 ALPHA = 0.05  # m^2, the cavity's

@@ -222,8 +222,7 @@ def test_consecutive_periods_do_not_double_count(sensor, v, dt, omega):
 
 
 def test_rates_are_set_by_the_crossing_time_of_the_actual_footprint_and_speed():
-    from ergosearch.physics.sensing import crossing_time, peak_rate
-    from ergosearch.physics.sensing import check_sensor
+    from ergosearch.physics.sensing import check_sensor, crossing_time, peak_rate
 
     # the templates' numbers: 2 r_d / v = 0.03 / 0.015 = 2 s and L / v = 90 / 10 = 9 s (the paper's divisors)
     assert crossing_time(check_sensor(GAUSS)) == pytest.approx(2.0)

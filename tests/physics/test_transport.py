@@ -9,15 +9,15 @@ import pytest
 import shapely
 from scipy.special import erf
 
-from ergosearch.physics import transport as tmod
 from ergosearch.case.foamfiles import write_transport
 from ergosearch.case.folder import Case
-from ergosearch.physics.flow import divergence, uniform_flux
+from ergosearch.case.openfoam import copy_case, prepare_scalar_transport, read_T, run
+from ergosearch.domain.geometry import Domain, rectangle_domain
 from ergosearch.io.foamio import write_dict
 from ergosearch.mesh.fvmesh import FvMesh, structured_mesh
-from ergosearch.domain.geometry import Domain, rectangle_domain
-from ergosearch.case.openfoam import copy_case, prepare_scalar_transport, read_T, run
+from ergosearch.physics import transport as tmod
 from ergosearch.physics.budget import MassBudget, sense
+from ergosearch.physics.flow import divergence, uniform_flux
 from ergosearch.physics.threads import ThreadChoice
 from ergosearch.physics.transport import Transport
 
@@ -147,7 +147,7 @@ def test_zalesak_rotation_stays_within_the_initial_bounds(rotation, kernel):
         lows.append(m.min())
         highs.append(m.max())
         if k == 99:  # half a turn: the disc is down, the cone up
-            x, y = mesh.cell_centres[:, 0], mesh.cell_centres[:, 1]
+            y = mesh.cell_centres[:, 1]
             up = y > 0.5
             assert np.average(y[~up], weights=m[~up]) == pytest.approx(0.25, abs=0.01)
     assert min(lows) >= 0.0

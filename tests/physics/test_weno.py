@@ -9,14 +9,14 @@ import math
 import numpy as np
 import pytest
 import shapely
+from test_transport import gaussian_averages, moving_sensor, open_square, rel_l1, rotation, stream_flux, zalesak  # noqa: F401
 
 from ergosearch.case.folder import Case
-from ergosearch.physics.flow import uniform_flux
-from ergosearch.mesh.fvmesh import structured_mesh
 from ergosearch.domain.geometry import Domain
+from ergosearch.mesh.fvmesh import structured_mesh
 from ergosearch.physics.budget import MassBudget
+from ergosearch.physics.flow import uniform_flux
 from ergosearch.physics.transport import Transport
-from test_transport import gaussian_averages, moving_sensor, open_square, rel_l1, rotation, stream_flux, zalesak  # noqa: F401
 
 
 def rotated_gaussian(mesh, omega: float, t: float, centre, s0: float) -> np.ndarray:
@@ -64,8 +64,8 @@ def test_weno5_converges_at_high_order_in_uniform_flow():
     assert errs[-1] < 1e-3
 
 
-def test_a_discontinuous_field_stays_positive_and_bounded(rotation):
-    mesh, flux, period = rotation
+def test_a_discontinuous_field_stays_positive_and_bounded(request):
+    mesh, flux, period = request.getfixturevalue("rotation")  # the module fixture imported from test_transport
     tr = Transport(mesh, flux, None, 0.0, scheme="weno5")
     m0 = zalesak(mesh)
     m, gone = m0.copy(), 0.0

@@ -6,15 +6,15 @@ import json
 import numpy as np
 import pytest
 import xarray as xr
-
 from datafiles import SMALL_UNIJE
+
 from ergosearch.case.builder import build_case
-from ergosearch.case.foamfiles import boundary_m, DIM_M
+from ergosearch.case.foamfiles import DIM_M, boundary_m
 from ergosearch.case.folder import Case
-from ergosearch.products.exports import write_m_netcdf, write_trajectories_geojson
-from ergosearch.io.foamio import read_field, write_field
 from ergosearch.domain.geometry import Projection
+from ergosearch.io.foamio import read_field, write_field
 from ergosearch.mesh.fvmesh import infer_grid
+from ergosearch.products.exports import write_m_netcdf, write_trajectories_geojson
 
 LOSS = "2026-07-14T00:00:00Z"
 

@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 import shapely
 
-from ergosearch.products import write_run_products
 from ergosearch.case.builder import build_case
 from ergosearch.case.folder import Case
-from ergosearch.products.plans import flight_plans, thin, write_flight_plans
 from ergosearch.case.rules import domain_from_settings
+from ergosearch.products import write_run_products
+from ergosearch.products.plans import flight_plans, thin
 from ergosearch.search.agents import arc_points
 from ergosearch.search.loop import Search
 
@@ -87,7 +87,7 @@ def test_the_kml_and_gpx_are_read_back_with_their_times(run):
         track = flown.kml_geometry
         whens = [w.dt for w in track.whens]
         assert len(whens) == len(p.t) and len(track.coords) == len(p.t)
-        loss = datetime.datetime(2024, 7, 17, 5, 0, 0, tzinfo=datetime.timezone.utc)
+        loss = datetime.datetime(2024, 7, 17, 5, 0, 0, tzinfo=datetime.UTC)
         assert (whens[0] - loss).total_seconds() == pytest.approx(p.t[0], abs=1e-3)  # UTC clock = loss + t
         assert all(b > a for a, b in zip(whens, whens[1:]))
         assert np.allclose([(w - whens[0]).total_seconds() for w in whens], p.t - p.t[0], atol=1e-3)
@@ -127,6 +127,7 @@ def test_the_flown_arcs_stay_within_the_stated_bound_of_the_waypoints(run):
 
 def test_export_writes_the_plans_too(run, tmp_path):
     from typer.testing import CliRunner
+
     from ergosearch.cli import app
 
     res = CliRunner().invoke(app, ["export", str(run), "--out", str(tmp_path / "x"), "--tolerance", "25"])

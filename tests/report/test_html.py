@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from datafiles import SMALL_UNIJE
 from typer.testing import CliRunner
 
-from datafiles import SMALL_UNIJE
 from ergosearch.case.builder import build_case
 from ergosearch.case.folder import Case
 from ergosearch.cli import app
@@ -101,7 +101,8 @@ def test_the_page_in_a_real_browser(page_file, tmp_path):
             page.wait_for_function("window.ergosearch !== undefined", timeout=15000)
             layers = page.evaluate("Object.keys(window.ergosearch.layers)")
             assert layers == ["land", "search box", "m (probability)", "flights", "targets", "base"]
-            labels = page.eval_on_selector_all(".leaflet-control-layers-overlays label", "els => els.map(e => e.textContent.trim())")
+            labels = page.eval_on_selector_all(".leaflet-control-layers-overlays label",
+                                               "els => els.map(e => e.textContent.trim())")
             assert labels == layers, "every layer is in the layer control"
             on_map = page.evaluate("Object.values(window.ergosearch.layers).every(l => window.ergosearch.map.hasLayer(l))")
             assert on_map
@@ -118,7 +119,8 @@ def test_the_page_in_a_real_browser(page_file, tmp_path):
             assert page.text_content("#es-clock") != clock0 and "t = 2400 s" in page.text_content("#es-clock")
             n_tracks = page.evaluate("window.ergosearch.layers['flights'].getLayers().length")
             assert n_tracks == len(_data(page_file)["tracks"]["features"]) > 0, "at the end every flight is drawn"
-            found = page.evaluate("window.ergosearch.layers['targets'].getLayers().filter(m => m.options.color === '#2ca02c').length")
+            found = page.evaluate("window.ergosearch.layers['targets'].getLayers()"
+                                  ".filter(m => m.options.color === '#2ca02c').length")
             last = _data(page_file)["frames"][-1]
             assert found == sum(1 for p in last["targets"] if p[2] == 1)
             page.keyboard.press("Home")  # the page still answers
@@ -149,6 +151,7 @@ def test_a_background_map_is_optional_and_a_rectangle_has_no_map(page_file, tmp_
 def test_an_opendrift_cases_page_starts_at_the_targets_time(tmp_path):
     """0/m of an OpenDrift case holds m at the targets' time: the page's first frame is stamped then."""
     from datafiles import opendrift_trajectories
+
     from ergosearch.report.html import page_data
 
     rng = np.random.default_rng(3)

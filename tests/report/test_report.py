@@ -10,17 +10,16 @@ from pathlib import Path
 import meshio
 import numpy as np
 import pytest
+from conftest import SMALL_CAVITY
 from PIL import Image
 from typer.testing import CliRunner
 
 from ergosearch.case.builder import build_case
 from ergosearch.case.folder import Case
+from ergosearch.case.output import read_csv, read_time
 from ergosearch.cli import app
-from ergosearch.case.output import read_time
-from ergosearch.case.output import read_csv
 from ergosearch.report.run import Run
 from ergosearch.search.loop import Search, effective_settings
-from conftest import SMALL_CAVITY
 
 SMALL = ["mesh.fvm_cell_size=0.02", "mesh.fem_size=0.04", "control.duration=30", "control.write_interval=10",
          "targets.count=50"]

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 import shapely
 
+from ergosearch.domain.geometry import geojson_domain, rectangle_domain
 from ergosearch.search.agents import advance, arc_points, heading_rate
 from ergosearch.search.avoidance import Avoidance
 from ergosearch.search.clearance import point_segment_distance, segment_distance
-from ergosearch.domain.geometry import geojson_domain, rectangle_domain
 
 SAMPLES = 50
 REL = 1e-9

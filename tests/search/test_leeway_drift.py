@@ -137,9 +137,9 @@ def test_a_wind_file_as_era5_writes_it(tmp_path):
     """u10/v10 of an ERA5 file (3-hourly, turning from east to north): init copies it, the run's drift
     takes its times and turns the wind into the case frame (checked with pyproj's meridian convergence)."""
     import pyproj
+    from datafiles import SMALL_UNIJE, era5_wind
     from typer.testing import CliRunner
 
-    from datafiles import SMALL_UNIJE, era5_wind
     from ergosearch.cli import app
     from ergosearch.search.forcing import forcing_of_run
 
@@ -222,6 +222,7 @@ def test_targets_take_an_opendrift_leeway_files_own_coefficients(tmp_path):
     """A Leeway run's file carries each element's coefficients: the targets drawn from its particles
     carry the same (the spread keeps its memory from the loss); a file of another class is refused."""
     from datafiles import SMALL_UNIJE, opendrift_trajectories
+
     from ergosearch.domain.terms import SettingsError
 
     rng = np.random.default_rng(8)

@@ -6,14 +6,13 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from ergosearch.products import write_run_products
 from ergosearch.case.builder import build_case
 from ergosearch.case.folder import Case
-from ergosearch.case.rules import domain_from_settings
+from ergosearch.case.rules import domain_from_settings, resolve_base
 from ergosearch.cli import app
-from ergosearch.case.rules import resolve_base
-from ergosearch.search.mission import Flight, flights
+from ergosearch.products import write_run_products
 from ergosearch.search.loop import Search, effective_settings
+from ergosearch.search.mission import Flight, flights
 
 # a small Unije: 150 m cells, a 2-minute delay, 3 flights of 4 min with 1-minute breaks
 SMALL = ["mesh.fvm_cell_size=150", "mesh.fem_size=300", "targets.count=300", "control.write_interval=60",
@@ -92,7 +91,8 @@ def test_return_to_base_lands_everyone_within_the_endurance(case):
             r = rows[rows["agent"] == i]
             last = r[np.argmax(r["time"])]
             assert last["time"] < t1 - 1e-9  # landed before the flight's end
-            assert np.hypot(last["x"] - search.mission.base[0], last["y"] - search.mission.base[1]) <= search.mission.land_radius + 30.0
+            assert (np.hypot(last["x"] - search.mission.base[0], last["y"] - search.mission.base[1])
+                    <= search.mission.land_radius + 30.0)
 
 
 def test_a_resume_across_a_break_gives_the_same_run(case):

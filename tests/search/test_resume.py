@@ -15,10 +15,8 @@ import pytest
 
 from ergosearch.case.builder import build_case
 from ergosearch.case.folder import Case
-from ergosearch.case.lock import CaseBusy
 from ergosearch.case.output import CsvLog
-from ergosearch.domain.terms import SettingsError
-from ergosearch.domain.terms import CaseFileError
+from ergosearch.domain.terms import CaseFileError, SettingsError
 from ergosearch.search.loop import Search, effective_settings
 
 SMALL = ["mesh.fvm_cell_size=0.02", "mesh.fem_size=0.05", "control.duration=20", "control.write_interval=4",
@@ -183,8 +181,9 @@ def test_a_cut_that_fails_part_way_loses_nothing(case, monkeypatch):
 
 
 def test_covered_until():
-    from ergosearch.case.output import covered_until as cu
     import tempfile
+
+    from ergosearch.case.output import covered_until as cu
 
     with tempfile.TemporaryDirectory() as d:
         p = Path(d) / "m.csv"

@@ -4,7 +4,6 @@ avoidance's own geometry), and the swarm does come close enough that the check m
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from ergosearch.case.folder import Case

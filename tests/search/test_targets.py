@@ -8,11 +8,11 @@ import shapely
 
 from ergosearch.case.folder import Case
 from ergosearch.case.rules import areas_in_metres, domain_from_settings
-from ergosearch.physics.flow import interpolate_to_faces, uniform_flux
-from ergosearch.mesh.fvmesh import read_polymesh, structured_mesh, write_polymesh
 from ergosearch.domain.geometry import Domain, rectangle_domain
+from ergosearch.mesh.fvmesh import read_polymesh, structured_mesh, write_polymesh
+from ergosearch.physics.flow import interpolate_to_faces, uniform_flux
 from ergosearch.physics.sampler import FlowSampler
-from ergosearch.search.targets import DETECTED, LEFT, WATER, Targets
+from ergosearch.search.targets import LEFT, WATER, Targets
 
 
 def open_box(size: float) -> Domain:

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 import ergosearch.sweep as sw
-from ergosearch.cli import app
 from ergosearch.case.folder import Case
+from ergosearch.cli import app
 from ergosearch.search.loop import Search
 
 SMALL = ["mesh.fvm_cell_size=0.02", "mesh.fem_size=0.04", "targets.count=100",

@@ -41,7 +41,6 @@ import os
 from datetime import datetime, timedelta
 
 import numpy as np
-
 from opendrift.models.leeway import Leeway
 
 HERE = os.path.dirname(os.path.abspath(__file__))
