@@ -36,7 +36,8 @@ def test_currents_drift_file_and_coastline_to_plans_and_a_map(tmp_path):
     assert r.exit_code == 0, r.output
     r = CliRunner().invoke(app, ["run", str(case)])
     assert r.exit_code == 0, r.output
-    assert "leeway PIW-1" in r.output and "adds D =" in r.output
+    said = " ".join(r.output.split())  # the console wraps long lines
+    assert "leeway PIW-1" in said and "from the leeway's spread" in said
     r = CliRunner().invoke(app, ["report", str(case), "--html"])
     assert r.exit_code == 0, r.output
     post = case / "postProcessing"
