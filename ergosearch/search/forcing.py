@@ -26,6 +26,7 @@ import numpy as np
 from ergosearch.case.folder import Case
 from ergosearch.case.rules import domain_from_settings
 from ergosearch.domain.epoch import seconds_since
+from ergosearch.domain.geometry import Domain
 from ergosearch.domain.terms import SettingsError
 from ergosearch.io.cfcurrents import read_currents
 from ergosearch.io.opendrift import first_time
@@ -90,17 +91,15 @@ def _interp(times: np.ndarray, values: np.ndarray, at: np.ndarray) -> np.ndarray
     return (1 - w).reshape(shape) * values[k] + w.reshape(shape) * values[k + 1]
 
 
-def _wind_cells(case: Case, s: dict) -> tuple[np.ndarray, np.ndarray]:
+def _wind_cells(case: Case, s: dict, dom: Domain) -> tuple[np.ndarray, np.ndarray]:
     """The wind on the cells (W, C, 2) m/s, case frame, at its times (W,) s from the loss."""
     lw, mesh = s["leeway"], case.mesh
     if lw["wind_file"] is not None:
         grid = read_currents(case.layout.constant / lw["wind_file"], quantity="wind")
-        dom = domain_from_settings(s, case.layout.constant)
         snaps, _ = currents_on_mesh(grid, mesh, dom.projection, case.epoch, float(s["control"]["duration"]))
         return snaps.velocity[..., :2], snaps.times
     east, north = (float(v) for v in lw["wind"])
     if s["domain"]["kind"] == "geojson":  # east/north turned into the case frame cell by cell
-        dom = domain_from_settings(s, case.layout.constant)
         xy = mesh.cell_centres[:, :2]
         lon, lat = dom.projection.to_lonlat(xy[:, 0], xy[:, 1])
         ex, ey = dom.projection.vectors_to_xy(lon, lat, np.full(len(lon), east), np.full(len(lon), north))
@@ -118,10 +117,11 @@ def _mean_speed(wind: np.ndarray, times: np.ndarray, areas: np.ndarray, t0: floa
     return float(np.sum(0.5 * (v[1:] + v[:-1]) * np.diff(at)) / (t1 - t0))
 
 
-def forcing_of_run(case: Case, s: dict, t0: float, born: float | None = None) -> Forcing:
+def forcing_of_run(case: Case, s: dict, t0: float, born: float | None = None,
+                   domain: Domain | None = None) -> Forcing:
     """The drift of a run with set-up s (its --set) whose targets start at t0 s from the loss.
     born: when the targets' coefficients were drawn, s from the loss (a drift model's objects carry
-    theirs from their seeding); None: at t0 (drawn by the run)."""
+    theirs from their seeding); None: at t0 (drawn by the run). domain: the run's (default: the set-up's)."""
     flux, _ = case.fluxes()
     times = case.flow_times()
     scale = float(s["flow"]["scale"])
@@ -130,7 +130,7 @@ def forcing_of_run(case: Case, s: dict, t0: float, born: float | None = None) ->
     if lw["object"] is None:
         return Forcing(flux if scale == 1.0 else flux * scale, times)
     obj = leeway_class(lw["object"])
-    wind, wtimes = _wind_cells(case, s)
+    wind, wtimes = _wind_cells(case, s, domain or domain_from_settings(s, case.layout.constant))
     union = np.unique(np.concatenate([times, wtimes]))
     union = union[np.concatenate([[True], np.diff(union) > _TIME_TOL])]
     cur = _interp(times, flux, union) * scale

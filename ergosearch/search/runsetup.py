@@ -138,7 +138,7 @@ class RunSetup:
         ag = s["agents"]
         coef = file_coefficients(case, s)
         t0 = case.targets_time
-        forcing = forcing_of_run(case, s, t0, born=coefficients_born(case, s, coef))
+        forcing = forcing_of_run(case, s, t0, born=coefficients_born(case, s, coef), domain=domain)
         d, source = run_diffusion(case, s)
         origin, note = target_origin(case, s, domain)
         return cls(settings=MappingProxyType(s), steps=Steps.of(s), method=s["control"]["method"], domain=domain,
