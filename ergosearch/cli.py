@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 import zipfile
 from collections.abc import Iterator
@@ -15,6 +16,7 @@ from rich.table import Table
 from rich.text import Text
 
 from ergosearch.domain.terms import CaseFileError, SettingsError
+from ergosearch.runtime import GuardedStdout, StdoutLost
 
 app = typer.Typer(
     add_completion=False,
@@ -37,8 +39,9 @@ def _runtime() -> None:
     configure()
 
 
-console = Console(stderr=False)
+console = Console(file=GuardedStdout())
 err = Console(stderr=True)
+_written = {"note": "nothing was written"}  # what a command has written so far, for a lost standard output
 
 SET_HELP = ("Override a set-up key, dotted into constant/search.yaml, e.g. --set agents.count=4 "
             "--set mesh.fvm_cell_size=0.01 (repeatable; values are YAML).")
@@ -52,6 +55,8 @@ def _bad_input(where: object) -> Iterator[None]:
         yield
     except (typer.Exit, KeyboardInterrupt):
         raise
+    except StdoutLost as exc:
+        _stdout_lost(str(exc))
     except (SettingsError, CaseFileError) as exc:
         _fail(str(exc))
     except MemoryError:
@@ -69,6 +74,18 @@ def _bad_input(where: object) -> Iterator[None]:
             raise
         first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
         _fail(f"{where}: {lib} could not take the input ({type(exc).__name__}: {first})")
+
+
+def _stdout_lost(reason: str) -> None:
+    """One line on stderr about standard output, exit 2; what is still buffered for it goes nowhere
+    (so that the exit does not fail on it again)."""
+    try:
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, sys.stdout.fileno())
+        os.close(null)
+    except (OSError, AttributeError, ValueError):
+        pass
+    _fail(f"standard output: cannot be written ({reason}); {_written['note']}")
 
 
 def _fail(message: str) -> None:
@@ -89,7 +106,9 @@ def init(
     """Write a case folder from a template: meshes (FVM polyMesh, FEM gmsh), m0, the flow, D and the set-up."""
     from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
+    from ergosearch.case import settings as settings_mod
     from ergosearch.case.builder import build_case
+    from ergosearch.case.layout import CaseLayout
 
     with _bad_input(case):
         with Progress(SpinnerColumn(), TextColumn("[progress.description]{task.description}"), TimeElapsedColumn(),
@@ -97,6 +116,19 @@ def init(
             task = progress.add_task(f"init {template}", total=None)
             report = build_case(template, case, set_ or [], force=force,
                                 progress=lambda msg: progress.update(task, description=f"init {template}: {msg}"))
+            _written["note"] = f"the case {report.path} was written whole"
+    with _bad_input(case):
+        _print_init(report)
+        _warn(settings_mod.run_warnings(settings_mod.load(CaseLayout(report.path).setup)))
+
+
+def _warn(lines: list[str]) -> None:
+    """Warnings about a set-up that makes a run pointless or other than it reads (on stderr, as text)."""
+    for line in lines:
+        err.print(Text.assemble(("warning:", "bold yellow"), " ", line), highlight=False, soft_wrap=True)
+
+
+def _print_init(report) -> None:
     table = Table(title=f"case {report.path}", show_header=False)
     table.add_row("finite-volume cells", f"{report.n_cells:,}")
     table.add_row("FEM nodes / triangles", f"{report.n_fem_nodes:,} / {report.n_fem_triangles:,}")
@@ -136,7 +168,8 @@ def run(
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     from ergosearch.case.folder import Case
-    from ergosearch.products import write_run_products
+    from ergosearch.case.settings import run_warnings
+    from ergosearch.products import check_run_writes, write_run_products
     from ergosearch.search.loop import Search, effective_settings
 
     with _bad_input(case):
@@ -146,6 +179,8 @@ def run(
         flux, rep = c.fluxes()
         search = Search(c, s)
         su = search.setup
+        check_run_writes(c, su.steps, su.k0, restart)
+        _warn(run_warnings(s))
         console.print(f"case {case}: {c.mesh.n_cells:,} cells, {len(flux)} flow snapshot(s), "
                       f"{su.diffusion.describe()}, method {su.method}; fluxes: {rep}; targets: {su.targets_note}"
                       f"{_leeway_note(su.forcing)}", markup=False)
@@ -156,11 +191,19 @@ def run(
             task = progress.add_task("search", total=search.n_steps, info="")
 
             def on_step(k: int, n: int, row: list) -> None:
+                _written["note"] = (f"the run stopped at t = {row.time:g} s; its tables and time folders up to then "
+                                    f"are whole (`ergosearch run {case}` resumes it)")
                 if k % 10 == 0 or k == n:
                     progress.update(task, completed=k, info=f"t={row.time:.6g} s  eta={row.eta:.4f}  "
                                                                 f"kappa={row.kappa:.4f}")
 
             summary = search.run(restart=restart, on_step=on_step, products=write_run_products)
+            _written["note"] = (f"the run finished at t = {summary.time:g} s; its tables ({summary.metrics.parent}) "
+                                "and time folders are whole")
+        _print_run(case, summary)
+
+
+def _print_run(case: Path, summary) -> None:
     table = Table(title=f"search {case}", show_header=False)
     if summary.resumed_from is not None:
         table.add_row("resumed from", f"t = {summary.resumed_from:g} s")
@@ -200,13 +243,15 @@ def report(
     VTK files of m and u for ParaView, report.json. Several cases: one overlay figure of eta and kappa."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from ergosearch.report.command import make_report, overlay
-    from ergosearch.report.run import Run
-
     with _bad_input(", ".join(map(str, cases))):
         if len(cases) > 1:
             if animate or html:
                 raise ValueError("--animate and --html draw one case: give a single case folder")
+            _check_overlay_out(out if out is not None else Path(cases[0]) / "report" / "overlay.png")
+        from ergosearch.report.command import make_report, overlay  # after the checks: matplotlib takes seconds
+        from ergosearch.report.run import Run
+
+        if len(cases) > 1:
             rep = overlay(cases, out, time)
         else:
             if out is not None:
@@ -231,6 +276,32 @@ def report(
 
                     page = write_html(cases[0], tiles=tiles, progress=say)
                     rep.files.append(page)
+                _written["note"] = f"the report's files were written whole ({len(rep.files)} files)"
+        _written["note"] = f"the report's files were written whole ({len(rep.files)} files)"
+        _print_report(cases, rep)
+
+
+def _check_overlay_out(out: Path) -> None:
+    """Refuse an overlay figure (or its .json beside) that would replace a file ergosearch did not write:
+    a link, a folder, a .json that is not an overlay's numbers, a .png without such a .json beside it."""
+    import json
+
+    js = out.with_suffix(".json")
+    for p in (out, js):
+        if p.is_symlink() or (os.path.lexists(p) and not p.is_file()):
+            raise CaseFileError(f"{p}: {'a link' if p.is_symlink() else 'not a file'}, where the overlay writes its "
+                                f"{p.suffix[1:]}: move it away or give another --out")
+    try:
+        ours = js.is_file() and isinstance(json.loads(js.read_text()).get("cases"), list)
+    except (OSError, ValueError, RecursionError, AttributeError):
+        ours = False
+    if (js.is_file() or out.is_file()) and not ours:
+        why = (f"{js}: not the numbers of an overlay ergosearch drew" if js.is_file() else
+               f"{out}: not an overlay ergosearch drew (no overlay numbers {js.name} beside it)")
+        raise CaseFileError(f"{why}; it replaces only its own: move it away or give another --out")
+
+
+def _print_report(cases: list[Path], rep) -> None:
     if len(cases) > 1:
         table = Table(title="overlay")
         for col in ("case", "method", "time (s)", "eta", "kappa", "detected", "outflow", "eta - kappa"):
@@ -271,19 +342,20 @@ def export(
     flight plans per UAV and flight (QGroundControl .plan, MAVLink waypoints, KML with times, GPX).
     A finished run writes both itself; this writes them for any run, also an unfinished one."""
     from ergosearch.case.lock import CaseLock
-    from ergosearch.products.exports import write_m_netcdf, write_trajectories_geojson
-    from ergosearch.products.plans import write_flight_plans
+    from ergosearch.products import check_products, write_flight_plans, write_m_netcdf, write_trajectories_geojson
 
     with _bad_input(case):
         with CaseLock(case, "export"):
+            check_products(case, out, spacing, tolerance)  # every option and file, before anything is written
             if out is not None:
                 out.mkdir(parents=True, exist_ok=True)
             tracks = write_trajectories_geojson(case, None if out is None else out / "trajectories.geojson")
             grid = write_m_netcdf(case, None if out is None else out / "m.nc", spacing=spacing)
             plans = write_flight_plans(case, None if out is None else out / "plans", eps=tolerance)
-    console.print(f"wrote {tracks}\nwrote {grid}\nwrote {len(plans)} flight plan files into {plans[-1].parent} "
-                  "(QGroundControl .plan, MAVLink .waypoints per UAV and flight; flights.kml, flights.gpx)",
-                  markup=False)
+        _written["note"] = f"the exports were written whole ({tracks}, {grid}, {plans[-1].parent})"
+        console.print(f"wrote {tracks}\nwrote {grid}\nwrote {len(plans)} flight plan files into {plans[-1].parent} "
+                      "(QGroundControl .plan, MAVLink .waypoints per UAV and flight; flights.kml, flights.gpx)",
+                      markup=False)
 
 
 def _parse_list(text: str | None, kind, what: str) -> list:
@@ -336,7 +408,8 @@ def leeway(
         table.add_row(o.key, o.description, f"{o.dw_slope:g} / {o.dw_offset:g} / {o.dw_std:g}",
                       f"{o.cw_slope[0]:g} / {o.cw_offset[0]:g} / {o.cw_std[0]:g}",
                       f"{o.cw_slope[1]:g} / {o.cw_offset[1]:g} / {o.cw_std[1]:g}")
-    console.print(table)
+    with _bad_input("leeway"):
+        console.print(table)
 
 
 @app.command("sweep")
@@ -375,6 +448,8 @@ def sweep(
     from ergosearch.sweep.points import ERROR_FILE, LAMBDAS
     from ergosearch.sweep.runner import run_sweep
 
+    _written["note"] = ("the sweep stopped; its finished points and the runs of the others up to their last written "
+                        "time are whole (a rerun goes on)")
     with _bad_input(root):
         only_list = [n.strip() for item in (only or []) for n in item.split(",") if n.strip()]
         result = run_sweep(lambdas=_parse_list(lambdas, float, "--lambdas") if lambdas else LAMBDAS,
@@ -383,11 +458,11 @@ def sweep(
                            scheduler=scheduler, workers=workers, force=force, only=only_list,
                            times=_parse_list(times, float, "--times") if times else None, console=console,
                            report_only=report_only)
-    _print_sweep(result, console)
-    console.print(f"ran {len(result.ran)}, skipped {len(result.skipped)} finished, failed {len(result.failed)}; "
-                  f"{result.seconds:.1f} s. CSV {result.csv}" + (f", figure {result.png}" if result.png else ""),
-                  highlight=False, markup=False)
-    ok = _print_checks(check_acceptance(result.rows), console)
+        _print_sweep(result, console)
+        console.print(f"ran {len(result.ran)}, skipped {len(result.skipped)} finished, failed {len(result.failed)}; "
+                      f"{result.seconds:.1f} s. CSV {result.csv}" + (f", figure {result.png}" if result.png else ""),
+                      highlight=False, markup=False)
+        ok = _print_checks(check_acceptance(result.rows), console)
     if result.failed:
         for name, error in result.failed.items():
             err.print(Text.assemble(("failed:", "bold red"), f" {name}: {error}\n  see {result.root / name / ERROR_FILE}; "

@@ -1,25 +1,35 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """`ergosearch init`: a case folder built from a template with `--set` overrides, atomically.
+
+The case is built in a hidden folder beside the destination, `.es-<hash of the name>-<pid>`, and
+renamed into place only if nothing is there (or, with --force, swapped with a case ergosearch wrote:
+its constant/search.yaml begins with the header init writes, and every file in it is one ergosearch
+writes; anything else is refused, naming it). A later init removes such hidden folders left by an
+init that was killed (their pid dead), and puts back a case left aside by an interrupted swap.
 """
 
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import math
 import os
+import re
 import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 import numpy as np
+import yaml
 
 from ergosearch.case import settings as settings_mod
 from ergosearch.case.foamfiles import DIM_M, DIM_U, boundary_m, boundary_u, write_system, write_transport
 from ergosearch.case.folder import Case
-from ergosearch.case.layout import CaseLayout
+from ergosearch.case.layout import LOCK_FILE, CaseLayout, ours_by_name, ours_dir
 from ergosearch.case.lock import CaseLock
+from ergosearch.case.output import exchange, is_run_temporary, not_ours_in, rename_noreplace, run_time
 from ergosearch.case.rules import areas_in_metres, diffusion, domain_from_settings, resolve_base
 from ergosearch.case.templates import SHIPPED_FLOW_NOTE, shipped_flow, template_dir, template_settings
 from ergosearch.case.trajectory import IN_WATER, drift_start, loss_epoch, target_bandwidth, target_epoch
@@ -34,7 +44,7 @@ from ergosearch.mesh.fvmesh import structured_mesh, write_polymesh
 from ergosearch.physics.currents import Snapshots, cavity_flow, channel_flow, currents_on_mesh, lattice_flow
 from ergosearch.physics.flow import FluxReport
 
-__all__ = ["SETUP_HEADER", "BuildReport", "build_case"]
+__all__ = ["SETUP_HEADER", "BuildReport", "build_case", "is_our_case", "not_ours", "check_replaceable"]
 
 
 SETUP_HEADER = """\
@@ -69,33 +79,173 @@ class BuildReport:
 def build_case(template: str, dest: str | Path, overrides: list[str] = (), force: bool = False,
                progress: Callable[[str], None] | None = None) -> BuildReport:
     """Write a case from a template with `--set` overrides, into a temporary folder beside `dest`,
-    then rename it into place (an existing `dest` is replaced only with `force`)."""
+    then rename it into place (an existing `dest` is replaced only with `force`, and only if it is a
+    case ergosearch wrote, holding nothing else: `check_replaceable`)."""
     dest = Path(dest)
-    if dest.exists() and not force:
-        raise CaseFileError(f"{dest}: exists already (use --force to replace it)")
+    check_replaceable(dest, force)
     tdir = template_dir(template)
     raw = settings_mod.apply_overrides(template_settings(template), list(overrides))
     s = settings_mod.validate(raw, f"{template} template with --set")
     dest.parent.mkdir(parents=True, exist_ok=True)
+    _clear_stale(dest)
     # replacing a case: hold its lock for the whole build, so that no run writes into it meanwhile
     with CaseLock(dest, "init --force") if dest.is_dir() else contextlib.nullcontext():
-        return _build_into(s, tdir, dest, progress)
+        return _build_into(s, tdir, dest, progress, force)
 
 
-def _build_into(s: dict, tdir: Path, dest: Path, progress: Callable[[str], None] | None) -> BuildReport:
-    tmp = dest.parent / f".{dest.name}.tmp-{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
+SETUP_FIRST_LINE = SETUP_HEADER.splitlines()[0]
+_SWEEP_LINE = "# lambda sweep point "  # the first line of a sweep point's set-up, before SETUP_HEADER
+_MAX_LISTED = 5
+
+
+def is_our_case(path: Path) -> bool:
+    """Whether `path` is a case folder written by ergosearch: its constant/search.yaml (a file, not a
+    link) begins with the header init (or a sweep's point) writes."""
+    setup = CaseLayout(path).setup
+    try:
+        if path.is_symlink() or setup.is_symlink() or not setup.is_file():
+            return False
+        with setup.open("rb") as f:
+            lines = f.read(4096).decode("utf-8", "replace").splitlines()
+    except OSError:
+        return False
+    lines = lines[1:] if lines and lines[0].startswith(_SWEEP_LINE) else lines
+    return bool(lines) and lines[0] == SETUP_FIRST_LINE
+
+
+def _data_files(path: Path) -> set[str]:
+    """The names of the inputs init copied into constant/, as the set-up names them."""
+    try:
+        s = yaml.safe_load(CaseLayout(path).setup.read_text(errors="replace")[:1_000_000])
+    except (OSError, yaml.YAMLError, RecursionError):
+        return set()
+    names = set()
+    for section, key in (("domain", "coastline"), ("flow", "file"), ("targets", "file"), ("leeway", "wind_file")):
+        value = s.get(section, {}).get(key) if isinstance(s, dict) and isinstance(s.get(section), dict) else None
+        if isinstance(value, str) and value:
+            names.add(Path(value).name)
+            if section == "domain":
+                names.add(Path(value).stem + ".SOURCE.md")
+    return names
+
+
+def not_ours(path: Path, any_inputs: bool = False) -> list[str]:
+    """The entries of the case folder `path` that ergosearch did not write (relative paths, a folder
+    ending in '/'): files of other names, links, folders of others (time folders by their state).
+    `any_inputs`: take any file directly in constant/ as an input init copied (a build cut short)."""
+    data = _data_files(path)
+    out: list[str] = []
+
+    def walk(folder: Path, rel: PurePosixPath) -> None:
+        for e in sorted(folder.iterdir()):
+            r = rel / e.name
+            if e.is_symlink():
+                out.append(str(r))
+            elif e.is_dir():
+                if len(r.parts) == 1 and e.name != "0" and (run_time(e) is not None or is_run_temporary(e)):
+                    out.extend(f"{r}/{x}" for x in not_ours_in(e))
+                elif ours_dir(r):
+                    walk(e, r)
+                else:
+                    out.append(f"{r}/")
+            elif not (e.is_file() and (ours_by_name(r, data) or (any_inputs and r.parts[:-1] == ("constant",)))):
+                out.append(str(r))
+
+    walk(path, PurePosixPath())
+    return out
+
+
+def check_replaceable(dest: Path, force: bool) -> None:
+    """Refuse (CaseFileError naming the path) a destination that init may not write: any existing
+    one without `force`; with it, a link, a file, or a folder that is not a case ergosearch wrote or
+    that holds files ergosearch did not write (they are named). An empty folder may be replaced."""
+    if not os.path.lexists(dest):
+        return
+    if not force:
+        raise CaseFileError(f"{dest}: exists already (use --force to replace it)")
+    what = "a symbolic link" if dest.is_symlink() else None if dest.is_dir() else "a file"
+    if what:
+        raise CaseFileError(f"{dest}: {what}, not a case folder; init --force replaces only a case ergosearch wrote")
+    if all(e.name == LOCK_FILE and e.is_file() and not e.is_symlink() for e in dest.iterdir()):
+        return  # empty, but for the lock init itself holds on it
+    if not is_our_case(dest):
+        raise CaseFileError(f"{dest}: not a case ergosearch wrote (no {CaseLayout(dest).setup.relative_to(dest)} "
+                            "with the header init writes); init --force replaces only its own cases: move it away")
+    foreign = not_ours(dest)
+    if foreign:
+        more = f" and {len(foreign) - _MAX_LISTED} more" if len(foreign) > _MAX_LISTED else ""
+        raise CaseFileError(f"{dest}: holds files ergosearch did not write ({', '.join(foreign[:_MAX_LISTED])}{more}); "
+                            "init --force replaces only what it wrote: move them out of the case first")
+    locked = _unremovable(dest)
+    if locked is not None:
+        raise CaseFileError(f"{locked}: cannot be emptied (Permission denied), so init --force could not remove the "
+                            "old case: make it writable or move the case away")
+
+
+def _unremovable(dest: Path) -> Path | None:
+    """The first folder of the case `dest` (itself, its parent, or one inside) whose entries this
+    process may not remove, or None: checked before a swap, so that the old case never stays behind.
+    On a read-only file system the first write says so, naming the case."""
+    if os.statvfs(dest).f_flag & os.ST_RDONLY:
+        return None
+    for folder in (dest.parent, dest):
+        if not os.access(folder, os.W_OK | os.X_OK):
+            return folder
+    for root, dirs, _ in os.walk(dest):
+        for d in dirs:
+            sub = Path(root) / d
+            if not sub.is_symlink() and not os.access(sub, os.W_OK | os.X_OK):
+                return sub
+    return None
+
+
+def _temporary(dest: Path, old: bool = False) -> Path:
+    """The hidden folder beside `dest` that this process builds it in (short: any legal name works)."""
+    digest = hashlib.sha1(os.fsencode(dest.name)).hexdigest()[:8]
+    return dest.parent / f".es-{digest}-{os.getpid()}{'.old' if old else ''}"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError):
+        return True
+    return True
+
+
+def _clear_stale(dest: Path) -> None:
+    """Remove the temporaries an init of `dest` left when it was killed (its pid dead, the name its
+    own pattern, the contents a case's); a case left aside by an interrupted swap goes back in place."""
+    digest = hashlib.sha1(os.fsencode(dest.name)).hexdigest()[:8]
+    ours = re.compile(rf"\.es-{digest}-(\d+)(\.old)?|{re.escape('.' + dest.name)}\.(?:tmp|old)-(\d+)")
+    for e in dest.parent.iterdir():
+        m = ours.fullmatch(e.name)
+        if m is None or e.is_symlink() or not e.is_dir() or _alive(int(m.group(1) or m.group(3))):
+            continue
+        aside = m.group(2) is not None or e.name.startswith(f".{dest.name}.old-")
+        if aside and not os.path.lexists(dest) and is_our_case(e):
+            rename_noreplace(e, dest)
+        elif not not_ours(e, any_inputs=True):
+            shutil.rmtree(e, ignore_errors=True)
+
+
+def _build_into(s: dict, tdir: Path, dest: Path, progress: Callable[[str], None] | None, force: bool) -> BuildReport:
+    tmp = _temporary(dest)
+    shutil.rmtree(tmp, ignore_errors=True)  # a dead process's of the same pid
     try:
         report = _build(s, tdir, tmp, dest, progress or (lambda msg: None))
-        if dest.exists():
-            old = dest.parent / f".{dest.name}.old-{os.getpid()}"
-            dest.rename(old)
-            tmp.rename(dest)
-            shutil.rmtree(old, ignore_errors=True)
+        (tmp / CaseLayout(dest).foam_file.name).touch()
+        if force and os.path.lexists(dest):
+            check_replaceable(dest, force=True)  # again, under the lock: nothing of anyone else's went in
+            exchange(tmp, dest)  # the old case is now at tmp, removed below
         else:
-            tmp.rename(dest)
-        CaseLayout(dest).foam_file.touch()
-        (dest / f"{tmp.name}.foam").unlink(missing_ok=True)
+            try:
+                rename_noreplace(tmp, dest)
+            except FileExistsError:
+                raise CaseFileError(f"{dest}: exists already: another process wrote it meanwhile (use --force to "
+                                    "replace it)") from None
         report.path = dest
         return report
     finally:
@@ -244,7 +394,9 @@ def _copy_input(s: dict, section: str, key: str, tdir: Path, root: Path) -> Path
     the bare name in the set-up; the source path is absolute, relative to the current folder, or a
     template file. Returns the source path."""
     given = Path(s[section][key]).expanduser()
-    src = given if given.is_absolute() or given.is_file() else tdir / given
+    src = given if given.is_absolute() or given.exists() else tdir / given
+    if src.is_dir():
+        raise CaseFileError(f"{src}: is a folder, not a file ({section}.{key} names a file)")
     if not src.is_file():
         raise CaseFileError(f"{src}: file is missing ({section}.{key})")
     name = src.name

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import re
 import zipfile
 from functools import cached_property
 from pathlib import Path
@@ -28,6 +29,18 @@ __all__ = ["Case"]
 
 
 M0_MAX = 1e100  # 1/m^2: beyond it the WENO smoothness indicators (squares of m) overflow
+
+
+_TIME_NAME = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+
+
+def _snapshot_time(folder: Path) -> float:
+    """The time in s a flow snapshot folder is named by (as OpenFOAM names times: 1800, 0.5, 1e+06)."""
+    t = float(folder.name) if _TIME_NAME.fullmatch(folder.name) else math.nan
+    if not math.isfinite(t):
+        raise CaseFileError(f"{folder}: a flow snapshot folder must be named by its time in s, a finite number like "
+                            f"1800 or 0.5 (got {folder.name!r})")
+    return t
 
 
 def _digest(paths: list[Path]) -> str:
@@ -156,19 +169,26 @@ class Case:
         return d.xy[pick], d.place[pick], pick
 
     def flow_sources(self) -> list[tuple[float, Path]]:
-        """(time, U file) of the flow: the snapshots of constant/flow, or 0/U alone."""
+        """(time, U file) of the flow: the snapshots of constant/flow, or 0/U alone. Every folder of
+        constant/flow (but hidden ones) is a snapshot: named by its finite time in s, holding a U file;
+        two folders of the same time (1800 and 1800.0) are refused, naming both."""
         fdir = self.layout.flow_dir
-        if fdir.is_dir():
-            items = []
-            for sub in fdir.iterdir():
-                if (sub / "U").is_file():
-                    try:
-                        items.append((float(sub.name), sub / "U"))
-                    except ValueError:
-                        raise CaseFileError(f"{sub}: a flow snapshot folder must be named by its time in s") from None
-            if items:
-                return sorted(items)
-        return [(0.0, self.layout.u0)]
+        if not fdir.is_dir():
+            return [(0.0, self.layout.u0)]
+        items: dict[float, Path] = {}
+        for sub in sorted(fdir.iterdir()):
+            if sub.name.startswith(".") or not sub.is_dir():
+                continue
+            t = _snapshot_time(sub)
+            if not (sub / "U").is_file():
+                what = "a folder" if (sub / "U").is_dir() else "missing"
+                raise CaseFileError(f"{sub / 'U'}: the flow snapshot's U file is {what} (each folder of constant/flow "
+                                    "holds the flow at its time)")
+            if t in items:
+                raise CaseFileError(f"{fdir}: the flow snapshot folders {items[t].parent.name} and {sub.name} are the "
+                                    f"same time ({t:g} s); keep one")
+            items[t] = sub / "U"
+        return sorted(items.items()) if items else [(0.0, self.layout.u0)]
 
     def flow_times(self) -> np.ndarray:
         """Times (S,) s of the flow snapshots (without reading their fields)."""

@@ -17,19 +17,90 @@ A case is an OpenFOAM case and the whole state of a search (see docs/case-format
     CASE/postProcessing/           the run's tables (metrics, agents, targets, timing), the set-up
                                    it used, and its exports (trajectories.geojson, m.nc)
     CASE/report/                   what `ergosearch report` draws
+
+It also tells, by name alone, which files and folders of a case are ones ergosearch writes
+(`ours_by_name`, `ours_dir`): `init --force` replaces, and a run clears, only those. The time
+folders, whose own state tells whether a run wrote them, are `case.output`'s.
 """
 
 from __future__ import annotations
 
+import os
+import re
+from collections.abc import Collection
 from dataclasses import dataclass
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
-__all__ = ["CaseLayout", "time_name", "SETUP_FILE", "FEM_FILE", "POST_DIR", "REPORT_DIR"]
+__all__ = ["CaseLayout", "time_name", "SETUP_FILE", "FEM_FILE", "POST_DIR", "REPORT_DIR", "PLANS_DIR", "LOCK_FILE",
+           "SWEEP_FILES", "is_temporary", "is_plan_file", "ours_by_name", "ours_dir"]
 
 SETUP_FILE = "constant/search.yaml"
 FEM_FILE = "constant/fem.msh"
 POST_DIR = "postProcessing"
 REPORT_DIR = "report"
+PLANS_DIR = "plans"
+LOCK_FILE = ".ergosearch.lock"
+NAME_MAX = 255  # bytes of one name on the usual file systems (ext4, xfs, btrfs, tmpfs)
+
+SWEEP_FILES = frozenset({"sweep-done.json", "sweep-error.txt", "sweep-base.json"})  # a sweep's marks in a case
+_INPUTS = {"0": {"m", "U"}, "system": {"controlDict", "fvSchemes", "fvSolution"},
+           "constant": {"search.yaml", "fem.msh", "transportProperties"}}
+_POLYMESH = frozenset({"points", "faces", "owner", "neighbour", "boundary"})
+_POST = frozenset({"metrics.csv", "agents.csv", "targets.csv", "timing.csv", "search.yaml", "trajectories.geojson",
+                   "m.nc"})
+_PLAN = re.compile(r"agent\d+-flight\d+\.(plan|waypoints)|flights\.(kml|gpx)")
+_REPORT = re.compile(r"(eta_kappa|timing|overlay)\.png|domain_.+\.png|[mu]_.+\.vtu|(report|overlay)\.json|"
+                     r"search\.(gif|mp4)|map\.html")
+# .NAME.tmp-PID, NAME.tmp, NAME.tmp.png, and io.safewrite's .STEM.es-tmp-PID-RANDOM.SUFFIX
+_TEMPORARY = re.compile(r"\..+\.tmp-\d+|.+\.tmp(\.[A-Za-z0-9]+)?|\..*\.es-tmp-\d+-[a-z0-9_]{8}(\.[^/]*)?")
+
+
+def is_temporary(name: str) -> bool:
+    """Whether a file name is one of ergosearch's temporaries (written, then renamed over its file)."""
+    return _TEMPORARY.fullmatch(name) is not None
+
+
+def is_plan_file(name: str) -> bool:
+    """Whether a file name is one of the flight plans' (postProcessing/plans/)."""
+    return _PLAN.fullmatch(name) is not None
+
+
+def ours_by_name(rel: PurePosixPath, data_files: Collection[str] = ()) -> bool:
+    """Whether the file at `rel` (relative to the case folder) is one ergosearch writes there, by its
+    name alone; `data_files`: the names of the inputs init copied into constant/ (the set-up names them)."""
+    parts, name = rel.parts, rel.name
+    if len(parts) == 1:
+        return name.endswith(".foam") or name == LOCK_FILE or name in SWEEP_FILES or (
+            name.endswith(".tmp") and name[:-4] in SWEEP_FILES)
+    top, rest = parts[0], parts[1:]
+    if len(rest) == 1 and name in _INPUTS.get(top, ()):
+        return True
+    if top == "0":
+        return len(rest) == 2 and rest[0] in ("uniform", "uniform.tmp") and name in ("state.json", "state.npz")
+    if top == "constant":
+        return ((len(rest) == 1 and name in data_files) or (rest[:1] == ("polyMesh",) and len(rest) == 2
+                and name in _POLYMESH) or (rest[:1] == ("flow",) and len(rest) == 3 and name == "U")
+                or rest[0] == "cache")
+    if top == POST_DIR:
+        if len(rest) == 2 and (rest[0] == PLANS_DIR or is_temporary(rest[0])):  # plans/, and .plans.tmp-PID/
+            return is_plan_file(name) or is_temporary(name)
+        return len(rest) == 1 and (name in _POST or is_temporary(name))
+    if top == REPORT_DIR:
+        return len(rest) == 1 and (_REPORT.fullmatch(name) is not None or is_temporary(name))
+    return False
+
+
+def ours_dir(rel: PurePosixPath) -> bool:
+    """Whether the folder at `rel` (relative to the case folder, not a time folder of a run) is one
+    ergosearch makes there."""
+    parts = rel.parts
+    if len(parts) == 1:
+        return parts[0] in ("0", "constant", "system", POST_DIR, REPORT_DIR)
+    if parts[0] == "0":
+        return parts[1:] in (("uniform",), ("uniform.tmp",))
+    if parts[0] == "constant":
+        return parts[1] == "cache" or parts[1:] == ("polyMesh",) or (parts[1] == "flow" and len(parts) <= 3)
+    return parts[0] == POST_DIR and len(parts) == 2 and (parts[1] == PLANS_DIR or is_temporary(parts[1]))
 
 
 def time_name(t: float) -> str:
@@ -49,7 +120,9 @@ class CaseLayout:
     # -- inputs ----------------------------------------------------------------------------------
     @property
     def foam_file(self) -> Path:
-        return self.root / f"{self.root.name}.foam"
+        """CASE/CASE.foam; for a name too long to take `.foam`, its first bytes that leave room."""
+        raw = os.fsencode(self.root.name)
+        return self.root / (os.fsdecode(raw[:NAME_MAX - len(b".foam")]) + ".foam")
 
     @property
     def constant(self) -> Path:
@@ -101,7 +174,7 @@ class CaseLayout:
     @property
     def lock(self) -> Path:
         """The file whose lock marks the case's one writer (`case.lock.CaseLock`)."""
-        return self.root / ".ergosearch.lock"
+        return self.root / LOCK_FILE
 
     # -- what a run writes -----------------------------------------------------------------------
     def time_dir(self, t: float) -> Path:
@@ -149,6 +222,11 @@ class CaseLayout:
     @property
     def m_netcdf(self) -> Path:
         return self.post / "m.nc"
+
+    @property
+    def plans(self) -> Path:
+        """The folder of the flight plans (postProcessing/plans)."""
+        return self.post / PLANS_DIR
 
     @property
     def report(self) -> Path:

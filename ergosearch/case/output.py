@@ -5,11 +5,20 @@
   written as `<t>.tmp` and renamed, so a directory named by a time is always complete;
 - `postProcessing/metrics.csv`, `agents.csv`, `targets.csv`, `timing.csv`: a row per control step
   (per agent for agents.csv), flushed as written; on resume the rows after the resume time are cut.
+
+Only what ergosearch wrote is cleared or replaced: a time folder is the run's when its name is the
+time's own (`time_name`) and its `uniform/state.json` is a run's state of that time (`run_time`);
+its temporary is exactly `<time_name(t)>.tmp` holding nothing but the run's files. Any other folder
+(`inf/`, `1_000/`, a user's `notes.tmp/`, the `0.2/` a real scalarTransportFoam writes) is kept and
+is not one of the run's times; a file of someone else's inside a time folder of the run is kept too.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import ctypes
+import errno
 import json
 import math
 import os
@@ -26,9 +35,12 @@ from ergosearch.domain.terms import DETECTED, TARGETS, CaseFileError
 from ergosearch.io.foamio import read_field, write_field
 from ergosearch.mesh.fvmesh import FvMesh
 
-__all__ = ["CsvLog", "TimeState", "write_time", "write_start", "written_times",
-           "latest_time", "covered_until", "read_csv", "last_time", "read_time", "read_start", "clear_after", "write_targets"]
+__all__ = ["CsvLog", "TimeState", "write_time", "write_start", "written_times", "run_time", "not_ours_in",
+           "check_free", "is_run_temporary", "remove_start", "rename_noreplace", "exchange", "latest_time",
+           "covered_until", "read_csv", "last_time", "read_time", "read_start", "clear_after", "write_targets"]
 
+STATE_FILES = ("state.json", "state.npz")
+MAX_STATE_JSON = 256 * 2**20  # bytes: a run's state.json is far smaller; a bigger file is not one
 
 
 class CsvLog:
@@ -139,16 +151,22 @@ def _write_state(uniform: Path, state: TimeState) -> None:
 
 
 def write_time(case: Path, mesh: FvMesh, state: TimeState) -> Path:
-    """Write `<t>/m` and `<t>/uniform/state.*` atomically (as `<t>.tmp`, then renamed)."""
+    """Write `<t>/m` and `<t>/uniform/state.*` atomically (as `<t>.tmp`, then renamed). A `<t>/`
+    that is not the run's is refused if it holds an m or a state, else the run's files join it."""
     name = time_name(state.time)
     final = case / name
     tmp = case / f"{name}.tmp"
-    shutil.rmtree(tmp, ignore_errors=True)
+    check_free(case, [state.time])
+    _remove_temporary(tmp)
     write_field(tmp / "m", state.m, boundary_m(mesh), DIM_M, location=name)
     _write_state(tmp / "uniform", state)
-    if final.exists():
+    if not final.exists():
+        tmp.rename(final)
+    elif not not_ours_in(final):
         shutil.rmtree(final)
-    tmp.rename(final)
+        tmp.rename(final)
+    else:  # someone else's files beside the run's (OpenFOAM's T, phi, uniform/time): kept
+        _join(tmp, final, ["m", "uniform/state.npz", "uniform/state.json"])
     return final
 
 
@@ -158,12 +176,40 @@ def write_start(case: Path, mesh: FvMesh, state: TimeState) -> Path:
     if state.time > 0:
         return write_time(case, mesh, state)
     folder = CaseLayout(case).time_dir(0.0)
-    tmp = folder / "uniform.tmp"
+    uniform, tmp = folder / "uniform", folder / "uniform.tmp"
+    _refuse_foreign_state(uniform, "0")
+    if tmp.is_symlink() or (tmp.exists() and not _holds_only(tmp, set(STATE_FILES))):
+        raise CaseFileError(f"{tmp}: not a folder ergosearch wrote; a run writes its start through it: move it away")
     shutil.rmtree(tmp, ignore_errors=True)
     _write_state(tmp, state)
-    shutil.rmtree(folder / "uniform", ignore_errors=True)
-    tmp.rename(folder / "uniform")
+    if not uniform.exists() or _holds_only(uniform, set(STATE_FILES)):
+        shutil.rmtree(uniform, ignore_errors=True)
+        tmp.rename(uniform)
+    else:
+        _join(tmp, uniform, ["state.npz", "state.json"])
     return folder
+
+
+def remove_start(case: Path) -> None:
+    """Remove the start state a run wrote into 0/uniform (and the folder, if nothing else is in it)."""
+    uniform = CaseLayout(case).time_dir(0.0) / "uniform"
+    if uniform.is_symlink() or not uniform.is_dir() or _state_of(uniform.parent, "0") is None:
+        return
+    for f in STATE_FILES:
+        (uniform / f).unlink(missing_ok=True)
+    with contextlib.suppress(OSError):
+        uniform.rmdir()
+
+
+def _join(tmp: Path, final: Path, files: list[str]) -> None:
+    """Move the run's `files` (relative paths, state.json last) from `tmp` into `final`, which holds
+    files of someone else's too; the folder counts as written only once its state.json is there."""
+    if (final / "uniform").is_dir():
+        (final / "uniform" / "state.json").unlink(missing_ok=True)
+    for rel in files:
+        (final / rel).parent.mkdir(exist_ok=True)
+        os.replace(tmp / rel, final / rel)
+    shutil.rmtree(tmp, ignore_errors=True)
 
 
 def read_start(case: Path, mesh: FvMesh, t0: float = 0.0) -> TimeState | None:
@@ -173,22 +219,132 @@ def read_start(case: Path, mesh: FvMesh, t0: float = 0.0) -> TimeState | None:
 
 
 def written_times(case: Path, state: bool = True) -> list[tuple[float, Path]]:
-    """(time s, folder) of the complete time directories, increasing: 0 with its m, and every later
-    one with its m and (if `state`) the run's state (a folder being written is <t>.tmp, not listed)."""
+    """(time s, folder) of the complete time directories, increasing: `0` with its m, and every later
+    one that the run wrote (`run_time`) with its m and (if `state`) its state.npz; a folder being
+    written is <t>.tmp, and folders of anyone else's (`0.2/` of OpenFOAM, `inf/`) are not listed."""
     out = []
     for d in Path(case).iterdir():
-        if not d.is_dir() or d.name.endswith(".tmp"):
+        if d.is_symlink() or not d.is_dir():
             continue
-        try:
-            t = float(d.name)
-        except ValueError:
+        t = 0.0 if d.name == "0" else run_time(d)
+        if t is None or not (d / "m").is_file():
             continue
-        if not (math.isfinite(t) and t >= 0 and (d / "m").is_file()):
-            continue
-        saved = (d / "uniform" / "state.json").is_file() and (d / "uniform" / "state.npz").is_file()
-        if t == 0 or not state or saved:
+        if t == 0 or not state or (d / "uniform" / "state.npz").is_file():
             out.append((t, d))
     return sorted(out)
+
+
+def _canonical_time(name: str) -> float | None:
+    """The time (s) a folder name stands for, if it is exactly `time_name` of a finite time >= 0."""
+    try:
+        t = float(name)
+    except ValueError:
+        return None
+    return t if math.isfinite(t) and t >= 0 and time_name(t) == name else None
+
+
+def _state_of(d: Path, name: str) -> dict | None:
+    """The run's state in `d/uniform/state.json`, if it is one: a JSON object with the step and the
+    time of the folder's name `name`, as `write_time`/`write_start` write it."""
+    js = d / "uniform" / "state.json"
+    try:
+        if js.is_symlink() or not js.is_file() or js.stat().st_size > MAX_STATE_JSON:
+            return None
+        meta = json.loads(js.read_text())
+    except (OSError, ValueError, RecursionError):
+        return None
+    if not (isinstance(meta, dict) and isinstance(meta.get("step"), int) and isinstance(meta.get("time"), (int, float))
+            and "setup" in meta):
+        return None
+    return meta if time_name(float(meta["time"])) == name else None
+
+
+def run_time(d: Path) -> float | None:
+    """The time (s) of a time folder written by a run of ergosearch (its name the time's own, its
+    uniform/state.json the run's state of that time), or None for any other folder."""
+    t = _canonical_time(d.name)
+    if t is None or t == 0 or d.is_symlink() or not d.is_dir():
+        return None
+    return t if _state_of(d, d.name) is not None or _is_run_layout(d) else None
+
+
+def _is_run_layout(d: Path) -> bool:
+    """Whether `d` holds exactly what `write_time` writes, m and uniform/state.json + state.npz (plain
+    files): a state of the run that was damaged afterwards is still the run's (passed over on resume)."""
+    def files(folder: Path) -> dict[str, bool]:
+        return {e.name: e.is_file() and not e.is_symlink() for e in folder.iterdir()}
+
+    top = {e.name: e for e in d.iterdir()}
+    if set(top) != {"m", "uniform"} or not top["m"].is_file() or top["m"].is_symlink():
+        return False
+    uniform = top["uniform"]
+    return uniform.is_dir() and not uniform.is_symlink() and files(uniform) == {"state.json": True, "state.npz": True}
+
+
+def not_ours_in(d: Path) -> list[str]:
+    """The entries (relative to `d`) of a run's time folder that the run did not write."""
+    out = []
+    for e in sorted(d.iterdir()):
+        if e.name == "uniform" and e.is_dir() and not e.is_symlink():
+            out += [f"uniform/{u.name}" for u in sorted(e.iterdir())
+                    if u.name not in STATE_FILES or u.is_symlink() or not u.is_file()]
+        elif e.name != "m" or e.is_symlink() or not e.is_file():
+            out.append(e.name)
+    return out
+
+
+def _holds_only(d: Path, names: set[str], sub: str = "uniform") -> bool:
+    """Whether folder `d` holds only files named in `names` and a folder `sub` holding only state files."""
+    for e in d.iterdir():
+        if e.is_symlink():
+            return False
+        if e.is_dir():
+            if e.name != sub or not _holds_only(e, set(STATE_FILES), sub=""):
+                return False
+        elif e.name not in names:
+            return False
+    return True
+
+
+def is_run_temporary(d: Path) -> bool:
+    """`<time_name(t)>.tmp` holding nothing but what `write_time` puts there."""
+    return (d.name.endswith(".tmp") and _canonical_time(d.name[:-4]) is not None and not d.is_symlink()
+            and d.is_dir() and _holds_only(d, {"m"}))
+
+
+def _remove_temporary(tmp: Path) -> None:
+    if os.path.lexists(tmp):
+        if not is_run_temporary(tmp):
+            raise CaseFileError(f"{tmp}: not a folder ergosearch wrote; the run writes its time {tmp.name[:-4]} s "
+                                "through it: move it away")
+        shutil.rmtree(tmp)
+
+
+def _refuse_foreign_state(uniform: Path, name: str) -> None:
+    if os.path.lexists(uniform / "state.json") and _state_of(uniform.parent, name) is None:
+        raise CaseFileError(f"{uniform / 'state.json'}: not a run's state written by ergosearch; a run writes its "
+                            "start there: move it away")
+
+
+def check_free(case: Path, times: list[float]) -> None:
+    """Refuse (CaseFileError naming the folder) a time a run is to write whose folder or temporary
+    holds what ergosearch would have to replace but did not write: an m or a state that is not the
+    run's, a link, a file."""
+    for t in times:
+        name = time_name(t)
+        d, tmp = case / name, case / f"{name}.tmp"
+        if os.path.lexists(tmp) and not is_run_temporary(tmp):
+            raise CaseFileError(f"{tmp}: not a folder ergosearch wrote; the run writes its time {name} s through it: "
+                                "move it away")
+        if not os.path.lexists(d) or run_time(d) is not None:
+            continue
+        if d.is_symlink() or not d.is_dir():
+            raise CaseFileError(f"{d}: not a time folder (a link or a file); the run writes its time {name} s "
+                                "there: move it away")
+        taken = [f for f in ("m", "uniform/state.json", "uniform/state.npz") if os.path.lexists(d / f)]
+        if taken or (os.path.lexists(d / "uniform") and not (d / "uniform").is_dir()):
+            raise CaseFileError(f"{d}: a time folder ergosearch did not write (its {', '.join(taken) or 'uniform'} is "
+                                f"not a run's); the run writes its time {name} s there: move it away")
 
 
 def latest_time(case: Path) -> float | None:
@@ -251,19 +407,61 @@ def read_time(case: Path, mesh: FvMesh, t: float) -> TimeState:
 
 
 def clear_after(case: Path, t: float) -> None:
-    """Remove written times after `t` and unfinished `.tmp` directories (before resuming at t)."""
+    """Remove the run's time folders after `t` and its unfinished `<t>.tmp` folders (before resuming
+    at t); of a time folder holding files of someone else's too, only the run's files go. Nothing
+    else is touched."""
     for d in list(case.iterdir()):
-        if not d.is_dir():
+        if d.is_symlink() or not d.is_dir():
             continue
-        if d.name.endswith(".tmp"):
-            shutil.rmtree(d, ignore_errors=True)
+        if is_run_temporary(d):
+            shutil.rmtree(d)
             continue
-        try:
-            td = float(d.name)
-        except ValueError:
+        td = run_time(d)
+        if td is None or td <= t + 1e-9:
             continue
-        if td > t + 1e-9:
-            shutil.rmtree(d, ignore_errors=True)
+        if not not_ours_in(d):
+            shutil.rmtree(d)
+            continue
+        for rel in ("uniform/state.json", "uniform/state.npz", "m"):  # the mark of a written time first
+            (d / rel).unlink(missing_ok=True)
+        with contextlib.suppress(OSError):
+            (d / "uniform").rmdir()
+
+
+_AT_FDCWD, _RENAME_NOREPLACE, _RENAME_EXCHANGE = -100, 1, 2
+
+
+def _renameat2(src: Path, dst: Path, flags: int) -> bool:
+    """rename(2) with `flags` (Linux renameat2); False where the system or file system has none."""
+    try:
+        fn = ctypes.CDLL(None, use_errno=True).renameat2
+    except (AttributeError, OSError):
+        return False
+    if fn(_AT_FDCWD, os.fsencode(src), _AT_FDCWD, os.fsencode(dst), flags) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.ENOSYS, errno.EINVAL, errno.ENOTSUP):
+        return False
+    raise OSError(err, os.strerror(err), str(dst))
+
+
+def rename_noreplace(src: Path, dst: Path) -> None:
+    """Rename `src` to `dst`, which must not exist (FileExistsError naming it), atomically where the
+    system can."""
+    if not _renameat2(src, dst, _RENAME_NOREPLACE):
+        if os.path.lexists(dst):
+            raise FileExistsError(errno.EEXIST, "File exists", str(dst))
+        os.rename(src, dst)
+
+
+def exchange(a: Path, b: Path) -> None:
+    """Swap the names of `a` and `b` (both exist): atomically where the system can, else by a third
+    name `a.old` (an interruption then leaves b's old entry under it)."""
+    if not _renameat2(a, b, _RENAME_EXCHANGE):
+        aside = a.with_name(a.name + ".old")
+        os.rename(b, aside)
+        os.rename(a, b)
+        os.rename(aside, a)
 
 
 def write_targets(path: Path, xy: np.ndarray, status: np.ndarray, t_detect: np.ndarray, agent: np.ndarray) -> None:

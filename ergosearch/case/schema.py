@@ -7,7 +7,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["Key", "Items", "SCHEMA"]
+import yaml
+
+__all__ = ["Key", "Items", "SCHEMA", "describe", "keys_table"]
 
 
 @dataclass(frozen=True)
@@ -199,3 +201,40 @@ SCHEMA: dict[str, Any] = {
                         "[take-off, landing] times from the loss of the targets.", "s"),
     },
 }
+
+
+def describe(key: Key) -> str:
+    """What a key allows, in words (the messages and the key table say it)."""
+    if key.choices:
+        return "one of " + ", ".join(map(str, key.choices))
+    base = {"float": "a number", "int": "an integer", "str": "a string", "bool": "true or false",
+            "point": "a pair [x, y] of numbers", "polygon": "a list of at least 3 [x, y] points",
+            "time": "an ISO 8601 date-time", "place": "a pair [x, y] of numbers or a GeoJSON file",
+            "any": "a value"}[key.kind]
+    lims = []
+    if key.min is not None:
+        lims.append(("> " if key.open_min else ">= ") + f"{key.min:g}")
+    if key.max is not None:
+        lims.append(f"<= {key.max:g}")
+    text = base + (" " + " and ".join(lims) if lims else "")
+    return text + (" or null" if key.nullable else "")
+
+
+def keys_table() -> str:
+    """A Markdown table of every key: name, type/allowed values, default, unit, meaning."""
+    rows = ["| key | allowed | default | unit | meaning |", "|---|---|---|---|---|"]
+
+    def walk(schema: dict, prefix: str) -> None:
+        for name, spec in schema.items():
+            if isinstance(spec, dict):
+                walk(spec, f"{prefix}{name}.")
+            elif isinstance(spec, Items):
+                rows.append(f"| `{prefix}{name}` | a list of entries | `[]` | | {spec.doc} |")
+                walk(spec.schema, f"{prefix}{name}[i].")
+            else:
+                dflt = "null" if spec.default is None else yaml.safe_dump(spec.default, default_flow_style=True).strip()
+                dflt = dflt.removesuffix("...").strip()
+                rows.append(f"| `{prefix}{name}` | {describe(spec)} | `{dflt}` | {spec.unit} | {spec.doc} |")
+
+    walk(SCHEMA, "")
+    return "\n".join(rows)

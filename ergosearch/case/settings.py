@@ -15,38 +15,28 @@ import re
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from ergosearch.case.schema import SCHEMA, Items, Key
-from ergosearch.domain.epoch import parse_iso
+from ergosearch.case import yamlstrict
+from ergosearch.case.schema import SCHEMA, Items, Key, keys_table
+from ergosearch.case.schema import describe as _describe
+from ergosearch.domain.epoch import in_clock, parse_iso
 from ergosearch.domain.terms import SettingsError
 from ergosearch.domain.units import to_si
 from ergosearch.physics.leeway import leeway_class
 
-__all__ = ["SettingsError", "Key", "Items", "SCHEMA", "load", "validate", "apply_overrides", "dump", "keys_table"]
+__all__ = ["SettingsError", "Key", "Items", "SCHEMA", "load", "read_raw", "validate", "apply_overrides", "dump",
+           "keys_table", "run_warnings", "MAX_STEPS", "MAX_SNAPSHOTS"]
 
-
-def _describe(key: Key) -> str:
-    if key.choices:
-        return "one of " + ", ".join(map(str, key.choices))
-    base = {"float": "a number", "int": "an integer", "str": "a string", "bool": "true or false",
-            "point": "a pair [x, y] of numbers", "polygon": "a list of at least 3 [x, y] points",
-            "time": "an ISO 8601 date-time", "place": "a pair [x, y] of numbers or a GeoJSON file",
-            "any": "a value"}[key.kind]
-    lims = []
-    if key.min is not None:
-        lims.append(("> " if key.open_min else ">= ") + f"{key.min:g}")
-    if key.max is not None:
-        lims.append(f"<= {key.max:g}")
-    text = base + (" " + " and ".join(lims) if lims else "")
-    return text + (" or null" if key.nullable else "")
-
-
+MAX_STEPS = 10_000_000   # control steps of a run: control.duration / control.dt
+MAX_SNAPSHOTS = 1000     # channel flow snapshots: flow.duration / flow.snapshot_interval
 _FLOAT = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
+_SEXAGESIMAL = re.compile(r"^[-+]?\d+(:[0-5]?\d)+(\.\d*)?$")  # YAML 1.1 read 1:30 as 90
+_YAML11_BOOL = ("yes", "no", "on", "off", "y", "n")  # YAML 1.1 booleans; text in YAML 1.2
 
 
 def _is_number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    if isinstance(v, int) and not isinstance(v, bool):
+        return abs(v) < 2 ** 63
+    return isinstance(v, float) and math.isfinite(v)
 
 
 SI_UNITS = ("m", "s", "m/s", "m^2", "m^2/s")  # keys in these units also take text with a unit (domain.units)
@@ -77,6 +67,11 @@ def _check_value(key: Key, value: Any, where: str) -> Any:
         raise SettingsError(f"{where}: must be {_describe(key)}, got null")
     k = key.kind
     ok = True
+    if k in ("float", "int") and isinstance(value, str) and _SEXAGESIMAL.match(value.strip()):
+        raise SettingsError(f"{where}: {value.strip()!r} is not a number (YAML 1.1 read it in base 60); write the "
+                            f"value{' with a unit, e.g. 90 s, 1.5 min or PT1M30S' if key.unit == 's' else ''}")
+    if k == "bool" and isinstance(value, str) and value.strip().lower() in _YAML11_BOOL:
+        raise SettingsError(f"{where}: must be true or false, got {value!r} (yes/no/on/off are text in YAML 1.2)")
     if k == "float":
         if isinstance(value, str) and _FLOAT.match(value.strip()):
             value = float(value)  # YAML 1.1 reads 1e-6 (no dot) as a string
@@ -88,7 +83,7 @@ def _check_value(key: Key, value: Any, where: str) -> Any:
         ok = _is_number(value)
         value = float(value) if ok else value
     elif k == "int":
-        ok = isinstance(value, int) and not isinstance(value, bool)
+        ok = isinstance(value, int) and not isinstance(value, bool) and abs(value) < 2 ** 63
     elif k == "str":
         ok = isinstance(value, str)
     elif k == "bool":
@@ -104,21 +99,17 @@ def _check_value(key: Key, value: Any, where: str) -> Any:
                                 "or +02:00 for CEST (a time without a zone would be taken as UTC silently)")
         try:
             value = parse_iso(value)
-        except ValueError:
-            ok = False
+            in_clock(value)
+        except ValueError as exc:
+            raise SettingsError(f"{where}: {exc}") from None
     elif k == "polygon":
         ok = (isinstance(value, (list, tuple)) and len(value) >= 3 and
               all(isinstance(p, (list, tuple)) and len(p) == 2 and all(_is_number(v) for v in p) for p in value))
         value = [[float(v) for v in p] for p in value] if ok else value
-    if not ok:
-        raise SettingsError(f"{where}: must be {_describe(key)}, got {value!r}")
-    if key.choices and value not in key.choices:
-        raise SettingsError(f"{where}: must be {_describe(key)}, got {value!r}")
-    if k in ("float", "int"):
-        if key.min is not None and (value < key.min or (key.open_min and value == key.min)):
-            raise SettingsError(f"{where}: must be {_describe(key)}, got {value!r}")
-        if key.max is not None and value > key.max:
-            raise SettingsError(f"{where}: must be {_describe(key)}, got {value!r}")
+    if not ok or (key.choices and value not in key.choices) or (k in ("float", "int") and (
+            (key.min is not None and (value < key.min or (key.open_min and value == key.min)))
+            or (key.max is not None and value > key.max))):
+        raise SettingsError(f"{where}: must be {_describe(key)}, got {_short(value)}")
     return value
 
 
@@ -127,7 +118,7 @@ def _validate(schema: dict, data: Any, prefix: str, source: str) -> dict:
         data = {}
     if not isinstance(data, dict):
         where = f"{source}: {prefix.rstrip('.')}" if prefix else source
-        raise SettingsError(f"{where}: must be a mapping of keys, got {data!r}")
+        raise SettingsError(f"{where}: must be a mapping of keys, got {_short(data)}")
     unknown = [k for k in data if k not in schema]
     if unknown:
         allowed = ", ".join(schema)
@@ -140,7 +131,7 @@ def _validate(schema: dict, data: Any, prefix: str, source: str) -> dict:
         elif isinstance(spec, Items):
             items = data.get(name, copy.deepcopy(spec.default))
             if not isinstance(items, list):
-                raise SettingsError(f"{where}: must be a list of mappings, got {items!r}")
+                raise SettingsError(f"{where}: must be a list of mappings, got {_short(items)}")
             out[name] = [_validate(spec.schema, it, f"{prefix}{name}.{i}.", source) for i, it in enumerate(items)]
         else:
             value = data.get(name, copy.deepcopy(spec.default))
@@ -153,6 +144,10 @@ def _find_file(text: str, where: str, folder: Path | None) -> Path:
     path = Path(text).expanduser()
     if not path.is_absolute() and not path.is_file() and folder is not None and (folder / path).is_file():
         path = folder / path
+    if not path.is_file() and folder is not None and (folder / path).is_dir() and not path.is_absolute():
+        path = folder / path
+    if path.is_dir():
+        raise SettingsError(f"{where}: {path}: is a folder, not a file ({where} names a file)")
     if not path.is_file():
         raise SettingsError(f"{where}: {path}: file is missing")
     return path
@@ -188,19 +183,52 @@ def _resolve_area_file(a: dict, where: str, folder: Path | None) -> None:
         raise SettingsError(str(exc) if path is None else f"{where}.geojson: {exc}") from None
 
 
+def _short(value: Any, n: int = 100) -> str:
+    """repr of a value, cut to n characters (a value may be large)."""
+    text = repr(value)
+    return text if len(text) <= n else text[:n] + "..."
+
+
+def _check_bbox(d: dict, source: str) -> None:
+    """domain.bbox: four numbers, lon/lat in range, min < max (null allowed for a rectangle)."""
+    b = d["bbox"]
+    if b is None and d["kind"] == "rectangle":
+        return
+    if not (isinstance(b, list) and len(b) == 4 and all(_is_number(v) for v in b)
+            and -180 <= b[0] < b[2] <= 180 and -90 <= b[1] < b[3] <= 90):
+        raise SettingsError(f"{source}: domain.bbox: must be [lon_min, lat_min, lon_max, lat_max] with min < max "
+                            f"(degrees, lon within -180..180, lat within -90..90), got {_short(b)}")
+
+
+def _check_sizes(s: dict, source: str) -> None:
+    """The numbers of control steps and of flow snapshots, and the clock at the end, are bounded."""
+    c, f, m = s["control"], s["flow"], s["mission"]
+    steps = c["duration"] / c["dt"]
+    if steps > MAX_STEPS:
+        raise SettingsError(f"{source}: control.duration / control.dt = {c['duration']:g} s / {c['dt']:g} s = "
+                            f"{steps:.3g} control steps; at most {MAX_STEPS:,} (a larger control.dt or a shorter "
+                            "control.duration)")
+    snaps = f["duration"] / f["snapshot_interval"]
+    if f["kind"] == "channel" and snaps > MAX_SNAPSHOTS:
+        raise SettingsError(f"{source}: flow.duration / flow.snapshot_interval = {snaps:.3g} flow snapshots; at most "
+                            f"{MAX_SNAPSHOTS} (a larger flow.snapshot_interval or a shorter flow.duration)")
+    if m["loss_time"] is not None:
+        try:
+            in_clock(m["loss_time"], c["duration"])
+        except ValueError as exc:
+            raise SettingsError(f"{source}: mission.loss_time + control.duration: {exc}") from None
+
+
 def _cross_check(s: dict, source: str, folder: Path | None = None) -> None:
     d = s["domain"]
-    if d["kind"] == "geojson" and (not isinstance(d["bbox"], list) or len(d["bbox"]) != 4
-                                   or not all(_is_number(v) for v in d["bbox"])
-                                   or not (d["bbox"][0] < d["bbox"][2] and d["bbox"][1] < d["bbox"][3])):
-        raise SettingsError(f"{source}: domain.bbox: must be [lon_min, lat_min, lon_max, lat_max] with min < max, "
-                            f"got {d['bbox']!r}")
+    _check_bbox(d, source)
+    _check_sizes(s, source)
     if d["kind"] == "rectangle":
         if not (d["size"][0] > 0 and d["size"][1] > 0):
             raise SettingsError(f"{source}: domain.size: width and height must be > 0, got {d['size']!r}")
         obs = d["obstacles"]
         if not isinstance(obs, list):
-            raise SettingsError(f"{source}: domain.obstacles: must be a list of polygons, got {obs!r}")
+            raise SettingsError(f"{source}: domain.obstacles: must be a list of polygons, got {_short(obs)}")
         for i, poly in enumerate(obs):
             _check_value(Key("polygon", None, ""), poly, f"{source}: domain.obstacles.{i}")
     t = s["transport"]
@@ -208,7 +236,7 @@ def _cross_check(s: dict, source: str, folder: Path | None = None) -> None:
     if de is not None:
         if not (isinstance(de, dict) and set(de) == {"e", "t"} and _is_number(de["e"]) and _is_number(de["t"])
                 and de["e"] >= 0 and de["t"] > 0):
-            raise SettingsError(f"{source}: transport.drift_error: must be {{e: metres >= 0, t: seconds > 0}}, got {de!r}")
+            raise SettingsError(f"{source}: transport.drift_error: must be {{e: metres >= 0, t: seconds > 0}}, got {_short(de)}")
     f = s["flow"]
     if f["kind"] == "netcdf" and not f["file"]:
         raise SettingsError(f"{source}: flow.file: flow.kind netcdf needs the path of a CF-netCDF current file")
@@ -250,10 +278,15 @@ def _cross_check(s: dict, source: str, folder: Path | None = None) -> None:
         if not (isinstance(st, list) and len(st) == ag["count"] and all(
                 isinstance(p, list) and len(p) == 3 and all(_is_number(v) for v in p) for p in st)):
             raise SettingsError(f"{source}: agents.start: must be null or {ag['count']} triples [x, y, heading_deg] "
-                                f"(one per agent), got {st!r}")
+                                f"(one per agent), got {_short(st)}")
     c = s["control"]
     if c["duration"] < c["dt"]:
         raise SettingsError(f"{source}: control.duration: must be >= control.dt ({c['dt']:g} s), got {c['duration']:g}")
+    _check_mission(s, source, folder)
+
+
+def _check_mission(s: dict, source: str, folder: Path | None) -> None:
+    """mission: the base file read into its point, endurance, the schedule's flights in order."""
     m = s["mission"]
     if isinstance(m["base"], str):
         m["base"] = _resolve_base_file(m["base"], f"{source}: mission.base", folder)
@@ -263,12 +296,12 @@ def _cross_check(s: dict, source: str, folder: Path | None = None) -> None:
         sch = m["schedule"]
         if not (isinstance(sch, list) and sch):
             raise SettingsError(f"{source}: mission.schedule: must be null or a list of [take-off, landing] times "
-                                f"(s), got {sch!r}")
+                                f"(s), got {_short(sch)}")
         previous = -math.inf
         for i, f in enumerate(sch):
             where = f"{source}: mission.schedule.{i}"
             if not (isinstance(f, list) and len(f) == 2 and all(_is_number(v) for v in f)):
-                raise SettingsError(f"{where}: must be a pair [take-off, landing] of times (s), got {f!r}")
+                raise SettingsError(f"{where}: must be a pair [take-off, landing] of times (s), got {_short(f)}")
             if f[1] <= f[0]:
                 raise SettingsError(f"{where}: the flight lands (t = {f[1]:g} s) before it takes off (t = {f[0]:g} s)")
             if f[0] < 0 or f[0] < previous:
@@ -276,6 +309,51 @@ def _cross_check(s: dict, source: str, folder: Path | None = None) -> None:
                                     f"landing (t = {previous:g} s)")
             previous = f[1]
         m["schedule"] = [[float(a), float(b)] for a, b in sch]
+
+
+def _spans(m: dict, end: float) -> list[tuple[float, float]]:
+    """The [take-off, landing] times of the set-up's flights, as search.mission makes them."""
+    if m["schedule"]:
+        return [(float(a), float(b)) for a, b in m["schedule"]]
+    if m["endurance"] <= 0:
+        return [(m["delay"], end)]
+    e, b, d0 = m["endurance"], m["break"], m["delay"]
+    return [(d0 + i * (e + b), d0 + i * (e + b) + e) for i in range(m["flights"])]
+
+
+def run_warnings(s: dict) -> list[str]:
+    """One line for each thing of a validated set-up that makes its run pointless or is not what it
+    seems to say: nobody flies, flights left out, flights shorter than a control step, T or the write
+    interval not a whole number of dt, keys that are not used. `run` and `init` print them."""
+    c, m, out = s["control"], s["mission"], []
+    dt, T = c["dt"], c["duration"]
+    n = int(round(T / dt))
+    end = n * dt
+    if abs(end - T) > 1e-9 * max(1.0, T):
+        out.append(f"control.duration {T:g} s is not a whole number of control.dt {dt:g} s: the run ends at "
+                   f"t = {end:g} s ({n} steps)")
+    every = max(1, int(round(c["write_interval"] / dt))) * dt
+    if abs(every - c["write_interval"]) > 1e-9 * max(1.0, every):
+        out.append(f"control.write_interval {c['write_interval']:g} s is not a whole number of control.dt {dt:g} s: "
+                   f"time directories are written every {every:g} s")
+    spans = _spans(m, T)
+    flown = [(a, min(b, end)) for a, b in spans if a < end - 1e-9]
+    what = "mission.schedule" if m["schedule"] else "mission.delay"
+    if not flown:
+        out.append(f"nobody flies: the first flight takes off at t = {spans[0][0]:g} s ({what}), at or after the end "
+                   f"of the run (t = {end:g} s, control.duration); nothing is searched and kappa stays 0")
+    elif len(flown) < len(spans):
+        out.append(f"{len(spans) - len(flown)} of the {len(spans)} flights take off at or after the end of the run "
+                   f"(t = {end:g} s, control.duration) and are not flown")
+    if flown and all(b - a < dt for a, b in flown):
+        out.append(f"every flight is shorter than one control step (control.dt = {dt:g} s): nobody searches")
+    if m["schedule"] and (m["delay"], m["flights"], m["endurance"], m["break"]) != (0.0, 1, 0.0, 0.0):
+        out.append("mission.schedule is given, so mission.delay, mission.flights, mission.endurance and "
+                   "mission.break are not used")
+    lw = s["leeway"]
+    if lw["object"] is None and (lw["wind"] is not None or lw["wind_file"] is not None):
+        out.append("leeway.wind / leeway.wind_file is given but leeway.object is null: the wind is not used")
+    return out
 
 
 def require_areas(s: dict, source: str) -> None:
@@ -298,91 +376,80 @@ def validate(data: Any, source: str = "search set-up", folder: str | Path | None
     return out
 
 
+def read_raw(path: str | Path) -> Any:
+    """The raw (unvalidated) mapping of a set-up YAML file, read strictly (`case.yamlstrict`:
+    YAML 1.2 numbers, no duplicate keys, bounded aliases and depth); SettingsError naming the file."""
+    return yamlstrict.load_file(path)
+
+
 def load(path: str | Path) -> dict:
     """Read and validate a set-up YAML file."""
     path = Path(path)
-    if not path.is_file():
-        raise SettingsError(f"{path}: file is missing")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        line = f" at line {mark.line + 1}" if mark else ""
-        raise SettingsError(f"{path}: not valid YAML{line} ({getattr(exc, 'problem', exc)})") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SettingsError(f"{path}: cannot be read ({getattr(exc, 'strerror', None) or exc})") from None
+    data = read_raw(path)
     if data is None:
         raise SettingsError(f"{path}: the set-up file is empty (write the case with `ergosearch init`, or copy a "
                             "template's set-up)")
     return validate(data, str(path), path.parent)
 
 
+def _merge(node: dict, name: str, value: Any, spec: Any) -> None:
+    """node[name] = value; for a section of the schema (`spec` a dict), a mapping is merged key by
+    key into the one already there (values, lists and entries are replaced whole)."""
+    old = node.get(name)
+    if isinstance(spec, dict) and isinstance(value, dict) and isinstance(old, dict):
+        for k, v in value.items():
+            _merge(old, k, v, spec.get(k))
+    else:
+        node[name] = value
+
+
+def _descend(node: Any, spec: Any, part: str, parts: list[str], i: int, key: str, source: str) -> tuple[Any, Any]:
+    """One step of a dotted --set key below the last: the node and the schema there."""
+    if isinstance(spec, Items):
+        n = len(node) if isinstance(node, list) else 0
+        if not part.isdigit() or not isinstance(node, list) or int(part) >= n:
+            raise SettingsError(f"{source} {key}: {'.'.join(parts[:i])} has {n} entries; use an index "
+                                f"0..{max(0, n - 1)}")
+        if i == len(parts) - 1:
+            raise SettingsError(f"{source} {key}: set a key inside the entry, e.g. {key}.weight=2")
+        return node[int(part)], spec.schema
+    if not isinstance(spec, dict) or part not in spec:
+        allowed = ", ".join(spec) if isinstance(spec, dict) else "none"
+        raise SettingsError(f"{source} {key}: unknown key {part!r} (allowed here: {allowed})")
+    if not isinstance(node, dict):
+        raise SettingsError(f"{source} {key}: {'.'.join(parts[:i]) or 'the set-up'} is not a section")
+    return node, spec[part]
+
+
 def apply_overrides(data: dict, overrides: list[str], source: str = "--set") -> dict:
-    """Apply `key.sub=value` overrides (value parsed as YAML) to a raw set-up mapping (a copy)."""
+    """Apply `key.sub=value` overrides (value parsed as YAML, strictly) to a raw set-up mapping (a
+    copy). A mapping given for a section is merged into it: only the keys it names change."""
     out = copy.deepcopy(data)
     for item in overrides:
         if "=" not in item:
             raise SettingsError(f"{source} {item!r}: expected key=value, e.g. agents.count=4")
         key, text = item.split("=", 1)
         key = key.strip()
-        try:
-            value = yaml.safe_load(text)
-        except yaml.YAMLError:
-            value = text
+        value = yamlstrict.parse_value(text, f"{source} {key}", key)
         parts = key.split(".")
         node: Any = out
         spec: Any = SCHEMA
         for i, part in enumerate(parts):
-            last = i == len(parts) - 1
-            if isinstance(spec, Items):
-                if not part.isdigit() or not isinstance(node, list) or int(part) >= len(node):
-                    raise SettingsError(f"{source} {key}: {'.'.join(parts[:i])} has {len(node) if isinstance(node, list) else 0} "
-                                        f"entries; use an index 0..{max(0, len(node) - 1) if isinstance(node, list) else 0}")
-                spec = spec.schema
-                idx = int(part)
-                if last:
-                    raise SettingsError(f"{source} {key}: set a key inside the entry, e.g. {key}.weight=2")
-                node = node[idx]
+            entry = isinstance(spec, Items)
+            node, spec = _descend(node, spec, part, parts, i, key, source)
+            if entry:
                 continue
-            if not isinstance(spec, dict) or part not in spec:
-                allowed = ", ".join(spec) if isinstance(spec, dict) else "none"
-                raise SettingsError(f"{source} {key}: unknown key {part!r} (allowed here: {allowed})")
-            spec = spec[part]
-            if last:
+            if i == len(parts) - 1:
                 if isinstance(spec, (dict, Items)) and not isinstance(value, (dict, list)):
                     raise SettingsError(f"{source} {key}: is a section; set one of its keys")
-                node[part] = value
+                _merge(node, part, value, spec)
             else:
-                if isinstance(spec, Items):
-                    node = node.setdefault(part, [])
-                else:
-                    node = node.setdefault(part, {})
-                    if not isinstance(node, dict):
-                        raise SettingsError(f"{source} {key}: {part} is not a section")
+                node = node.setdefault(part, [] if isinstance(spec, Items) else {})
+                if not isinstance(node, (dict, list)):
+                    raise SettingsError(f"{source} {key}: {part} is not a section")
     return out
 
 
 def dump(settings: dict, header: str = "") -> str:
     """The set-up as commented YAML text."""
-    text = yaml.safe_dump(settings, sort_keys=False, default_flow_style=None, width=100)
-    return header + text
-
-
-def keys_table() -> str:
-    """A Markdown table of every key: name, type/allowed values, default, unit, meaning."""
-    rows = ["| key | allowed | default | unit | meaning |", "|---|---|---|---|---|"]
-
-    def walk(schema: dict, prefix: str) -> None:
-        for name, spec in schema.items():
-            if isinstance(spec, dict):
-                walk(spec, f"{prefix}{name}.")
-            elif isinstance(spec, Items):
-                rows.append(f"| `{prefix}{name}` | a list of entries | `[]` | | {spec.doc} |")
-                walk(spec.schema, f"{prefix}{name}[i].")
-            else:
-                dflt = "null" if spec.default is None else yaml.safe_dump(spec.default, default_flow_style=True).strip()
-                dflt = dflt.removesuffix("...").strip()
-                rows.append(f"| `{prefix}{name}` | {_describe(spec)} | `{dflt}` | {spec.unit} | {spec.doc} |")
-
-    walk(SCHEMA, "")
-    return "\n".join(rows)
+    return header + yamlstrict.dump_text(settings)

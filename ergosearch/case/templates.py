@@ -8,8 +8,8 @@ from importlib import resources
 from pathlib import Path
 
 import numpy as np
-import yaml
 
+from ergosearch.case import yamlstrict
 from ergosearch.domain.terms import SettingsError
 
 __all__ = ["TEMPLATES", "template_dir", "template_settings", "shipped_flow", "SHIPPED_FLOW", "SHIPPED_FLOW_NOTE"]
@@ -32,8 +32,8 @@ def template_settings(name: str) -> dict:
     """The raw (unvalidated) set-up mapping of a template."""
     path = template_dir(name) / "template.yaml"
     try:
-        return yaml.safe_load(path.read_text()) or {}
-    except (OSError, yaml.YAMLError) as exc:
+        return yamlstrict.load_file(path) or {}
+    except OSError as exc:
         raise SettingsError(f"{path}: template cannot be read ({exc})") from None
 
 

@@ -11,11 +11,16 @@
 
 The coordinates are returned as given: for a `rectangle` domain (no projection) they are taken
 as metres of the case frame. Errors are ValueError naming the file and what was expected.
+
+A file is bounded before it is parsed: at most MAX_BYTES, and brackets nested at most MAX_DEPTH
+deep (GeoJSON needs about 8: a MultiPolygon in a Feature in a collection); a deeper file would make
+the parser recurse until Python gives up, a larger one hold more than a coastline needs.
 """
 
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 from typing import Any
 
@@ -27,15 +32,50 @@ __all__ = ["read_geojson_point", "read_geojson_area", "geometry_mapping", "area_
            "polygons_of"]
 
 
+MAX_BYTES = 256 * 1024 * 1024  # a GeoJSON file larger than this is refused unread
+MAX_DEPTH = 64                  # brackets ([ and {) nested deeper than this are refused before parsing
+_ESCAPE = re.compile(rb"\\.", re.DOTALL)  # an escape in a JSON string (\" is no quote, \\ no backslash)
+_STEP = np.zeros(256, dtype=np.int8)
+_STEP[[ord("["), ord("{")]] = 1
+_STEP[[ord("]"), ord("}")]] = -1
+_CHUNK = 1 << 22
+
+
+def _depth(data: bytes) -> int:
+    """The deepest nesting of [ and { outside the string literals of a JSON text: escapes dropped, then
+    quotes counted; linear in the size, in chunks of bounded memory."""
+    code = np.frombuffer(_ESCAPE.sub(b"", data), dtype=np.uint8)
+    level = top = quotes = 0
+    for a in range(0, len(code), _CHUNK):
+        c = code[a:a + _CHUNK]
+        seen = np.cumsum(c == ord('"'), dtype=np.int64) + quotes  # quotes so far: odd inside a string
+        run = np.cumsum(np.where(seen % 2 == 0, _STEP[c], 0), dtype=np.int64) + level
+        top, level, quotes = max(top, int(run.max())), int(run[-1]), int(seen[-1])
+    return top
+
+
 def _load(path: Path, what: str) -> Any:
+    if path.is_dir():
+        raise ValueError(f"{path}: is a folder, not a GeoJSON file (expected {what})")
     if not path.is_file():
         raise ValueError(f"{path}: GeoJSON file is missing (expected {what})")
+    size = path.stat().st_size
+    if size > MAX_BYTES:
+        raise ValueError(f"{path}: {size:,} bytes, more than the {MAX_BYTES:,} a GeoJSON file may have here (expected "
+                         f"{what}); cut it to the area of the case")
+    data = path.read_bytes()
+    depth = _depth(data)
+    if depth > MAX_DEPTH:
+        raise ValueError(f"{path}: brackets nested {depth} deep, more than the {MAX_DEPTH} GeoJSON ever needs "
+                         f"(expected {what})")
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        return json.loads(data.decode("utf-8"))
     except json.JSONDecodeError as exc:
         raise ValueError(f"{path}: not valid JSON ({exc.msg}, line {exc.lineno}); expected GeoJSON with {what}") from None
     except UnicodeDecodeError:
         raise ValueError(f"{path}: not valid JSON (not UTF-8 text); expected GeoJSON with {what}") from None
+    except (ValueError, RecursionError) as exc:  # e.g. a number of more digits than Python converts
+        raise ValueError(f"{path}: not valid JSON ({exc}); expected GeoJSON with {what}") from None
 
 
 def _geometries(data: Any) -> list[dict]:

@@ -45,24 +45,44 @@ def _ureg():
     return _registry
 
 
+_NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+_UNIT = r"[^\W\d][\w°]*(?:\s*(?:\^|\*\*)\s*[-+]?\d)?"
+_QUANTITY = re.compile(rf"^\s*(?P<number>{_NUMBER})\s*(?P<unit>{_UNIT}(?:\s*[*/]?\s*{_UNIT})*)?\s*$")
+MAX_TEXT = 64  # characters of a value with a unit
+
+
 def to_si(text: str, unit: str) -> float:
     """The value of `text` (a number with a unit, or an ISO 8601 duration for unit "s") in the SI
-    `unit` ("m", "s", "m/s", "m^2", "m^2/s", ...); ValueError saying what was expected."""
+    `unit` ("m", "s", "m/s", "m^2", "m^2/s", ...); ValueError saying what was expected.
+
+    The text is one number and a unit made of unit names, `*`, `/` and one-digit powers: no
+    arithmetic, no expressions (pint never sees anything else). A unit of another dimension,
+    a dimensionless one included (`20 percent` for a speed), is refused; a bare number is in `unit`."""
+    if len(text) > MAX_TEXT:
+        raise ValueError(f"{text[:MAX_TEXT]!r}...: longer than {MAX_TEXT} characters; give a number and a unit, "
+                         f"e.g. {_example(unit)}")
     if unit == "s":
         seconds = iso_duration(text)
         if seconds is not None:
             return seconds
+    m = _QUANTITY.match(text)
+    if m is None:
+        raise ValueError(f"{text!r}: not a number with a unit; e.g. {_example(unit)}")
+    if not m.group("unit"):
+        value = float(m.group("number"))  # a bare number: in the key's own unit
+        if not math.isfinite(value):
+            raise ValueError(f"{text!r}: not a finite value")
+        return value
     ureg = _ureg()
     import pint
 
     try:
-        q = ureg.Quantity(text.strip())
-        value = float(q.to(unit).magnitude) if not q.dimensionless else float(q.magnitude)
+        value = float(ureg.Quantity(text.strip()).to(unit).magnitude)
     except pint.errors.DimensionalityError:
         want = ureg.Quantity(1, unit)
         raise ValueError(f"{text!r} is not in units of {_kind(want)} ({unit}, e.g. {_example(unit)})") from None
     except (pint.errors.UndefinedUnitError, pint.errors.DefinitionSyntaxError, AttributeError, TypeError,
-            ValueError, AssertionError, SyntaxError, _token_error()) as exc:
+            ValueError, AssertionError, SyntaxError, ZeroDivisionError, OverflowError, _token_error()) as exc:
         raise ValueError(f"{text!r}: not a number with a unit ({type(exc).__name__}); e.g. {_example(unit)}") from None
     if not math.isfinite(value):
         raise ValueError(f"{text!r}: not a finite value")

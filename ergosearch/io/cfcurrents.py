@@ -5,13 +5,20 @@ What is read (with xarray, which decodes CF times, _FillValue and scale_factor/a
 
 - the velocity pair, found by `standard_name` (`eastward_sea_water_velocity` /
   `northward_sea_water_velocity`, or their `surface_` forms) or else by the Copernicus Marine
-  names `uo` / `vo`; units m s-1 (cm s-1 is converted);
+  names `uo` / `vo`; each component must carry its units: a speed in the CF/UDUNITS forms (m s-1,
+  m/s, m s**-1, cm s-1, cm/s, km h-1, knots, ...), converted to m/s; a velocity without units (a
+  file of cm/s would be read as m/s) or with units that are not a speed is refused, naming the file
+  and the variable (`speed_factor`);
 - its lon/lat grid: 1-D coordinates named lon/lat or longitude/latitude, or carrying
   standard_name longitude/latitude, axis X/Y or units degrees_east/degrees_north (0..360
   longitudes are handled; descending axes are flipped);
 - time, if the variable has it (without a time axis the current is steady); a depth axis (any
   of standard_name depth, axis Z, or the names depth/lev/z/deptht): the level nearest the
   surface (smallest |depth|) is taken; other axes must have length 1.
+
+Refused, naming the file and the variable: velocities that are not numbers (strings), an empty
+axis, a time axis with a time that is not set (NaT), repeated or out of order, or beyond what
+datetime64[ns] holds (1678..2261), and a velocity pair without one finite value.
 
 How `physics.currents.currents_on_mesh` puts it on the mesh: the cell centres (m, case frame) are unprojected
 to lon/lat with the domain's Projection and the two components are interpolated bilinearly in
@@ -29,6 +36,7 @@ interpolates linearly in time between snapshots.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -39,15 +47,24 @@ from ergosearch.domain.epoch import iso
 from ergosearch.domain.terms import CaseFileError
 from ergosearch.io.netcdf import open_netcdf
 
-__all__ = ["CurrentGrid", "read_currents", "sample_grid", "EAST_NAMES", "NORTH_NAMES", "PAIR_NAMES", "TIME_TOL",
-           "QUANTITIES"]
+__all__ = ["CurrentGrid", "read_currents", "sample_grid", "speed_factor", "EAST_NAMES", "NORTH_NAMES", "PAIR_NAMES",
+           "TIME_TOL", "QUANTITIES", "SPEED_UNITS"]
 
 EAST_NAMES = ("eastward_sea_water_velocity", "surface_eastward_sea_water_velocity")
 NORTH_NAMES = ("northward_sea_water_velocity", "surface_northward_sea_water_velocity")
 PAIR_NAMES = (("uo", "vo"),)
-_MPS = {"m s-1", "m/s", "m.s-1", "m s^-1", "meter second-1", "meters second-1", "metre second-1",
-        "metres second-1", "meter/second", "meters/second", "m sec-1", "ms-1", "m s**-1"}
-_CMPS = {"cm s-1", "cm/s", "cm.s-1", "cm s^-1", "centimeter second-1", "centimeters second-1", "cm s**-1"}
+_LENGTHS = {"m": 1.0, "meter": 1.0, "meters": 1.0, "metre": 1.0, "metres": 1.0, "cm": 0.01, "centimeter": 0.01,
+            "centimeters": 0.01, "centimetre": 0.01, "centimetres": 0.01, "mm": 0.001, "millimeter": 0.001,
+            "millimeters": 0.001, "millimetre": 0.001, "millimetres": 0.001, "km": 1000.0, "kilometer": 1000.0,
+            "kilometers": 1000.0, "kilometre": 1000.0, "kilometres": 1000.0}
+_DURATIONS = {"s": 1.0, "sec": 1.0, "second": 1.0, "seconds": 1.0, "h": 3600.0, "hr": 3600.0, "hour": 3600.0,
+              "hours": 3600.0}
+_KNOT = 1852.0 / 3600.0  # the international knot, m/s
+_WORDS = {"knot": _KNOT, "knots": _KNOT, "kn": _KNOT, "kt": _KNOT, "kts": _KNOT, "international_knot": _KNOT,
+          "knot_international": _KNOT, "ms-1": 1.0, "mps": 1.0}
+# "m s-1", "m.s-1", "m s^-1", "m s**-1", "meter second-1"; "m/s", "km / h"
+_SPEED = re.compile(r"([a-z]+)\s*(?:/\s*([a-z]+)|(?:\s+|\.|\*)\s*([a-z]+)\s*(?:\^|\*\*)?\s*-\s*1)")
+SPEED_UNITS = "m s-1, m/s, cm s-1, cm/s, km h-1, knots"  # some of the forms `speed_factor` takes, for messages
 TIME_TOL = 1e-6  # s
 # what a file of each quantity holds: (east standard names, north standard names, variable name pairs)
 QUANTITIES = {"current": (EAST_NAMES, NORTH_NAMES, PAIR_NAMES),
@@ -124,27 +141,62 @@ def _dim_coord(ds, dim: str):
     return dim, None
 
 
+def speed_factor(units: str) -> float | None:
+    """The factor from a speed's units (a CF/UDUNITS string: m s-1, m/s, m s**-1, cm s-1, km h-1,
+    knots, ...) to m/s; None if the string is not a speed of a length and a time unit known here."""
+    u = " ".join(str(units).strip().lower().split())
+    if u in _WORDS:
+        return _WORDS[u]
+    m = _SPEED.fullmatch(u)
+    if m is None:
+        return None
+    length, duration = m.group(1), m.group(2) or m.group(3)
+    if length in _LENGTHS and duration in _DURATIONS:
+        return _LENGTHS[length] / _DURATIONS[duration]
+    return None
+
+
 def _units_factor(var, path: Path, name: str) -> float:
+    """The factor to m/s of a velocity variable's units; a velocity without units, or with units that
+    are not a speed, is refused (a file of cm/s is not to be read as m/s)."""
     u = _attr(var, "units")
-    if not u or u.lower() in _MPS:
-        return 1.0
-    if u.lower() in _CMPS:
-        return 0.01
-    raise CaseFileError(f"{path}: variable {name} has units {u!r}; expected m s-1 (or cm s-1)")
+    if not u:
+        raise CaseFileError(f"{path}: variable {name} has no units attribute; a velocity in a file must say its units "
+                            f"({SPEED_UNITS}, ...), else cm/s would be read as m/s: add them, e.g. "
+                            f"ncatted -a units,{name},o,c,'m s-1' {path.name}")
+    factor = speed_factor(u)
+    if factor is None:
+        raise CaseFileError(f"{path}: variable {name} has units {u!r}, not a speed; expected {SPEED_UNITS} "
+                            "(converted to m/s)")
+    return factor
 
 
-def _decode_times(c, path: Path) -> np.ndarray:
+NS_RANGE = (np.datetime64("1678-01-01T00:00:00", "s"), np.datetime64("2261-12-31T23:59:59", "s"))
+
+
+def _decode_times(c, path: Path, name: str = "time") -> np.ndarray:
+    """The times of a time axis as datetime64[ns]; refused if one is not set (NaT) or out of range."""
     vals = np.asarray(c.values)
-    if np.issubdtype(vals.dtype, np.datetime64):
-        return vals.astype("datetime64[ns]")
     if vals.dtype == object:  # cftime dates of a non-standard calendar
         try:
-            return np.array([np.datetime64(v.isoformat(), "ns") for v in vals.ravel()])
+            vals = np.array([np.datetime64(v.isoformat(), "s") for v in vals.ravel()])
         except Exception:
             pass
-    units = _attr(c, "units") or "no units"
-    raise CaseFileError(f"{path}: the time axis could not be decoded as CF time ({units!r}); expected units like "
-                        "'seconds since 2026-07-14 00:00:00'")
+    if not np.issubdtype(vals.dtype, np.datetime64):
+        units = _attr(c, "units")
+        why = f"units {units!r}" if units else "no units attribute"
+        raise CaseFileError(f"{path}: the time axis {name} could not be decoded as CF time ({why}); expected units "
+                            "like 'seconds since 2026-07-14 00:00:00'")
+    nat = np.flatnonzero(np.isnat(vals))
+    if len(nat):
+        raise CaseFileError(f"{path}: the time axis {name} has {len(nat)} time(s) that are not set (NaT, a fill value "
+                            f"or NaN), the first at index {int(nat[0])}")
+    lo, hi = NS_RANGE
+    out = np.flatnonzero((vals < lo) | (vals > hi))
+    if len(out):
+        raise CaseFileError(f"{path}: the time axis {name} has {vals[out[0]]} at index {int(out[0])}, outside "
+                            "1678..2261 (the dates datetime64[ns] holds)")
+    return vals.astype("datetime64[ns]")
 
 
 def read_currents(path: str | Path, quantity: str = "current") -> CurrentGrid:
@@ -158,11 +210,23 @@ def read_currents(path: str | Path, quantity: str = "current") -> CurrentGrid:
         ds.close()
 
 
-def _read(ds, path: Path, quantity: str = "current") -> CurrentGrid:
-    ename, nname = _find_pair(ds, path, quantity)
-    ve, vn = ds[ename], ds[nname]
+def _check_pair(ve, vn, path: Path, ename: str, nname: str) -> None:
+    """Refuse a velocity pair that is not numbers, not on the same axes, or with an empty axis."""
+    for name, v in ((ename, ve), (nname, vn)):
+        if v.dtype.kind not in "fiu":
+            kind = "text" if v.dtype.kind in "SUO" else str(v.dtype)
+            raise CaseFileError(f"{path}: variable {name} holds {kind} values, not numbers; a velocity must be a float "
+                                "(or packed integer) variable")
     if ve.dims != vn.dims:
         raise CaseFileError(f"{path}: {ename} has dimensions {ve.dims} but {nname} has {vn.dims}")
+    for dim in ve.dims:
+        if ve.sizes[dim] == 0:
+            raise CaseFileError(f"{path}: {ename} has no values along {dim!r} (an axis of length 0)")
+
+
+def _axes(ds, ve, path: Path, ename: str) -> tuple[dict, dict, float | None]:
+    """The roles of the velocity's dimensions: time, lon, lat (dim, coordinate); the index taken along
+    the others (depth: the level nearest the surface; others of length 1); the depth taken."""
     roles: dict[str, tuple[str, object]] = {}
     sel: dict[str, int] = {}
     depth = None
@@ -175,36 +239,55 @@ def _read(ds, path: Path, quantity: str = "current") -> CurrentGrid:
         elif c is not None and _is_lat(cname, c) and "lat" not in roles:
             roles["lat"] = (dim, c)
         elif (c is not None and _is_depth(cname, c)) or ve.sizes[dim] == 1:
+            k = 0
             if c is not None and ve.sizes[dim] > 1:
+                if c.dtype.kind not in "fiu":
+                    raise CaseFileError(f"{path}: the depth axis {cname} of {ename} holds {c.dtype} values, not numbers")
                 z = np.abs(np.asarray(c.values, dtype=float))
                 k = int(np.nanargmin(z)) if np.isfinite(z).any() else 0
                 depth = float(np.asarray(c.values, dtype=float)[k])
-            else:
-                k = 0
             sel[dim] = k
         else:
+            what = "" if c is not None else "; it has no coordinate variable"
             raise CaseFileError(f"{path}: {ename} has a dimension {dim!r} ({ve.sizes[dim]} values) that is neither "
-                                "time, longitude, latitude nor depth")
+                                f"time, longitude, latitude nor depth{what}")
     for role in ("lon", "lat"):
         if role not in roles:
             coords2d = [n for n, c in ds.variables.items() if c.ndim == 2 and (_is_lon(n, c) if role == "lon" else _is_lat(n, c))]
             extra = f" (2-D {coords2d[0]} found: curvilinear grids are not supported)" if coords2d else ""
             raise CaseFileError(f"{path}: {ename} has no 1-D {'longitude' if role == 'lon' else 'latitude'} axis "
                                 f"(looked for lon/longitude, standard_name, axis, units){extra}; dims {ve.dims}")
-    order = [d for d in (roles.get("time", (None,))[0], roles["lat"][0], roles["lon"][0]) if d is not None]
-    factor_e, factor_n = _units_factor(ve, path, ename), _units_factor(vn, path, nname)
-    east = np.asarray(ve.isel(sel).transpose(*order).values, dtype=float) * factor_e
-    north = np.asarray(vn.isel(sel).transpose(*order).values, dtype=float) * factor_n
-    if "time" in roles:
-        times = _decode_times(roles["time"][1], path)
-        keep = np.argsort(times, kind="stable")
-        times, east, north = times[keep], east[keep], north[keep]
-        if np.any(np.diff(times) <= np.timedelta64(0, "ns")):
-            raise CaseFileError(f"{path}: the time axis has repeated times")
-    else:
-        times, east, north = None, east[None], north[None]
-    lon = np.asarray(roles["lon"][1].values, dtype=float)
-    lat = np.asarray(roles["lat"][1].values, dtype=float)
+    return roles, sel, depth
+
+
+def _time_axis(roles: dict, path: Path) -> np.ndarray | None:
+    """The file's times (T,) datetime64[ns], strictly increasing; None without a time axis."""
+    if "time" not in roles:
+        return None
+    dim, c = roles["time"]
+    times = _decode_times(c, path, dim)
+    step = np.diff(times)
+    same = np.flatnonzero(step == np.timedelta64(0, "ns"))
+    if len(same):
+        raise CaseFileError(f"{path}: the time axis {dim} has repeated times ({iso(times[same[0]])} at indices "
+                            f"{int(same[0])} and {int(same[0]) + 1})")
+    back = np.flatnonzero(step < np.timedelta64(0, "ns"))
+    if len(back):
+        k = int(back[0])
+        raise CaseFileError(f"{path}: the time axis {dim} is not in increasing order ({iso(times[k + 1])} at index "
+                            f"{k + 1} follows {iso(times[k])})")
+    return times
+
+
+def _lonlat(roles: dict, east: np.ndarray, north: np.ndarray, path: Path):
+    """The ascending lon/lat axes and the velocities on them (descending axes flipped)."""
+    lon = np.asarray(roles["lon"][1].values)
+    lat = np.asarray(roles["lat"][1].values)
+    for name, ax in (("longitude", lon), ("latitude", lat)):
+        if ax.dtype.kind not in "fiu":
+            kind = "text" if ax.dtype.kind in "SUO" else str(ax.dtype)
+            raise CaseFileError(f"{path}: the {name} axis {roles[name[:3]][0]} holds {kind} values, not degrees")
+    lon, lat = lon.astype(float), lat.astype(float)
     for name, ax in (("longitude", lon), ("latitude", lat)):
         if len(ax) < 2 or not np.all(np.isfinite(ax)):
             raise CaseFileError(f"{path}: the {name} axis needs at least 2 finite values, got {len(ax)}")
@@ -214,7 +297,26 @@ def _read(ds, path: Path, quantity: str = "current") -> CurrentGrid:
         lat, east, north = lat[::-1], east[..., ::-1, :], north[..., ::-1, :]
     if np.any(np.diff(lon) <= 0) or np.any(np.diff(lat) <= 0):
         raise CaseFileError(f"{path}: the longitude and latitude axes must be strictly monotonic")
+    return lon, lat, east, north
+
+
+def _read(ds, path: Path, quantity: str = "current") -> CurrentGrid:
+    ename, nname = _find_pair(ds, path, quantity)
+    ve, vn = ds[ename], ds[nname]
+    _check_pair(ve, vn, path, ename, nname)
+    factor_e, factor_n = _units_factor(ve, path, ename), _units_factor(vn, path, nname)
+    roles, sel, depth = _axes(ds, ve, path, ename)
+    times = _time_axis(roles, path)
+    order = [d for d in (roles.get("time", (None,))[0], roles["lat"][0], roles["lon"][0]) if d is not None]
+    east = np.asarray(ve.isel(sel).transpose(*order).values, dtype=float) * factor_e
+    north = np.asarray(vn.isel(sel).transpose(*order).values, dtype=float) * factor_n
+    if times is None:
+        east, north = east[None], north[None]
+    lon, lat, east, north = _lonlat(roles, east, north, path)
     bad = ~np.isfinite(east) | ~np.isfinite(north) | (np.abs(east) > 100) | (np.abs(north) > 100)
+    if bad.all():
+        raise CaseFileError(f"{path}: {ename}/{nname} hold no valid value (every one is NaN, a fill value or beyond "
+                            "100 m/s)")
     east[bad] = np.nan
     north[bad] = np.nan
     filled = _fill_gaps(east, north, times, path, (ename, nname)) if times is not None else ()

@@ -139,6 +139,8 @@ class CurrentsReport:
 def _snapshot_steps(grid: CurrentGrid, epoch: np.datetime64, duration: float) -> tuple[np.ndarray, np.ndarray]:
     """Indices of the file times the mission [0, duration] s needs, and their times in s from epoch."""
     t = seconds_since(grid.times, epoch)
+    if len(t) == 0 or not np.all(np.isfinite(t)):  # read_currents refuses these; a grid made otherwise may not
+        raise CaseFileError(f"{grid.path}: the current's times are empty or not set (NaT)")
     if t[0] > TIME_TOL or t[-1] < duration - TIME_TOL:
         raise CaseFileError(
             f"{grid.path}: the current covers {iso(grid.times[0])} to {iso(grid.times[-1])}, but the mission needs "

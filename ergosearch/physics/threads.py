@@ -26,7 +26,7 @@ from contextlib import contextmanager
 
 import numba
 
-from ergosearch.runtime import cores
+from ergosearch.runtime import cores, thread_count
 
 __all__ = ["ThreadChoice", "threads"]
 
@@ -37,14 +37,9 @@ def threads() -> int:
     (`numba.get_num_threads()`: NUMBA_NUM_THREADS, or what the caller set; the sweep's Dask workers
     set 1 per worker thread)."""
     n = min(cores(), numba.get_num_threads())
-    env = os.environ.get("ERGOSEARCH_THREADS", "").strip()
-    if env:
-        try:
-            n = min(n, int(env))
-        except ValueError:
-            raise ValueError(f"ERGOSEARCH_THREADS={env!r}: expected a whole number of threads >= 1") from None
-        if int(env) < 1:
-            raise ValueError(f"ERGOSEARCH_THREADS={env!r}: expected a whole number of threads >= 1")
+    env = os.environ.get("ERGOSEARCH_THREADS", "")
+    if env.strip():
+        n = min(n, thread_count("ERGOSEARCH_THREADS", env))  # ValueError naming it (checked by configure() first)
     return max(1, n)
 
 

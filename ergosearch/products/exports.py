@@ -17,7 +17,10 @@
   m on the FVM mesh itself, for comparison.
 
 Both raise ValueError for a case whose domain has no geographic position (a `rectangle`
-domain); `is_geographic(case)` tells beforehand.
+domain); `is_geographic(case)` tells beforehand. Each file is written whole or not at all (a full
+disk or an HDF error is one CaseFileError naming it, the old file kept), and never through a link
+planted in the case: `check_export_paths` refuses one among all the exports (the flight plans'
+too) before the first is written.
 """
 
 from __future__ import annotations
@@ -25,7 +28,6 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import math
-import os
 from pathlib import Path
 
 import numpy as np
@@ -38,9 +40,10 @@ from ergosearch.case.rules import domain_from_settings
 from ergosearch.domain.epoch import iso
 from ergosearch.domain.terms import CaseFileError
 from ergosearch.io.foamio import read_field
+from ergosearch.io.safewrite import atomic_write, check_file, check_folder
 
 __all__ = ["is_geographic", "geographic_case", "read_agents", "flights_of", "clock_text", "atomic_write",
-           "trajectories", "write_trajectories_geojson", "write_m_netcdf", "lonlat_grid", "COORD_DECIMALS"]
+           "check_export_paths", "trajectories", "write_trajectories_geojson", "write_m_netcdf", "lonlat_grid", "COORD_DECIMALS"]
 
 COORD_DECIMALS = 7  # GeoJSON lon/lat decimals: 1e-7 deg is about 1 cm
 _WGS84_A, _WGS84_F = 6378137.0, 1.0 / 298.257223563
@@ -60,16 +63,24 @@ def geographic_case(case_path: str | Path) -> Case:
     return c
 
 
-def atomic_write(out: Path, write) -> Path:
-    """`write(tmp)` into a temporary file beside `out`, then renamed over it: no half-written export."""
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
-    try:
-        write(tmp)
-        tmp.replace(out)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return out
+PRODUCT_SUFFIXES = (".plan", ".waypoints", ".kml", ".gpx")  # what the flight plans' folder holds of ours
+
+
+def check_export_paths(c: Case, folder: Path | None = None) -> None:
+    """Refuse, before any export is written, a planted link among them: trajectories.geojson, m.nc,
+    the plans folder and the plan files in it (in `folder`, default CASE/postProcessing), or a
+    folder a link takes out of the case (CaseFileError naming it)."""
+    if folder is None:
+        files, plans = [c.layout.trajectories, c.layout.m_netcdf], c.layout.post / "plans"
+    else:
+        files, plans = [folder / "trajectories.geojson", folder / "m.nc"], folder / "plans"
+    for p in files:
+        check_file(p, c.path)
+    check_folder(plans, c.path)
+    if plans.is_dir():
+        for p in sorted(plans.iterdir()):
+            if p.suffix in PRODUCT_SUFFIXES:
+                check_file(p, c.path)
 
 
 def read_agents(path: Path) -> dict[str, np.ndarray]:
@@ -130,9 +141,10 @@ def write_trajectories_geojson(case_path: str | Path, out: str | Path | None = N
     """Write the agents' tracks per flight as a GeoJSON FeatureCollection (lon/lat WGS84); default
     `out`: CASE/postProcessing/trajectories.geojson. Returns the path written."""
     c = geographic_case(case_path)
+    check_export_paths(c, None if out is None else Path(out).parent)  # the first export checks them all
     out = Path(out) if out is not None else c.layout.trajectories
-    doc = trajectories(c)
-    return atomic_write(out, lambda p: p.write_text(json.dumps(doc, separators=(",", ":"))))
+    text = json.dumps(trajectories(c), separators=(",", ":"))
+    return atomic_write(out, lambda p: p.write_text(text), c.path)
 
 
 def lonlat_grid(bbox: tuple[float, float, float, float], spacing: float) -> tuple[np.ndarray, np.ndarray]:
@@ -172,11 +184,19 @@ MAX_GRID_VALUES = 500_000_000  # values of m.nc (4 GB of doubles)
 def write_m_netcdf(case_path: str | Path, out: str | Path | None = None, spacing: float | None = None) -> Path:
     """Write m of every written time as CF-1.8 netCDF on a regular lon/lat grid; default `out`:
     CASE/postProcessing/m.nc, default `spacing` (m): the FVM cell size. Returns the path written."""
-    import xarray as xr
-    from pyproj import CRS
-
     c = geographic_case(case_path)
-    out = Path(out) if out is not None else c.layout.m_netcdf
+    out = check_file(Path(out) if out is not None else c.layout.m_netcdf, c.path)
+    ds = _m_dataset(c, *_m_on_grid(c, spacing))
+    enc = {"m": {"_FillValue": np.nan, "zlib": True, "complevel": 4, "shuffle": True}, "cell_area": {"_FillValue": None},
+           "remaining": {"_FillValue": None},
+           "time": {"_FillValue": None, "dtype": "float64"}, "lat": {"_FillValue": None},
+           "lon": {"_FillValue": None}}
+    return atomic_write(out, lambda p: ds.to_netcdf(p, format="NETCDF4", encoding=enc), c.path)
+
+
+def _m_on_grid(c: Case, spacing: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """m of every written time on the lon/lat grid of m.nc: lon (deg), lat (deg), times (s),
+    m (times, lat, lon) 1/m^2 (NaN off the mesh) and the integral of m on the FVM mesh per time."""
     s = c.settings
     mesh = c.mesh
     proj = domain_from_settings(s, c.layout.constant).projection
@@ -207,6 +227,16 @@ def write_m_netcdf(case_path: str | Path, out: str | Path | None = None, spacing
         m[k, inside] = mk[cell[inside]]
         remaining[k] = float(np.dot(mk, mesh.cell_areas))
     m = m.reshape(len(times), len(lat), len(lon))
+    return lon, lat, np.array([t for t, _ in times]), m, remaining
+
+
+def _m_dataset(c: Case, lon: np.ndarray, lat: np.ndarray, times: np.ndarray, m: np.ndarray, remaining: np.ndarray):
+    """The CF-1.8 dataset of m.nc (xarray)."""
+    import xarray as xr
+    from pyproj import CRS
+
+    s = c.settings
+    proj = domain_from_settings(s, c.layout.constant).projection
     epoch = c.epoch
     if epoch is not None:
         t_units = f"seconds since {iso(epoch)[:-1].replace('T', ' ')}"
@@ -217,7 +247,7 @@ def write_m_netcdf(case_path: str | Path, out: str | Path | None = None, spacing
                   "which is put at 1970-01-01 00:00:00 UTC")
     crs_name = s["domain"]["crs"]
     now = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
-    ds = xr.Dataset(
+    return xr.Dataset(
         {
             "m": (("time", "lat", "lon"), m, {
                 "long_name": "probability density of undetected target presence",
@@ -238,7 +268,7 @@ def write_m_netcdf(case_path: str | Path, out: str | Path | None = None, spacing
                 "crs_wkt": CRS("EPSG:4326").to_wkt(), "epsg_code": "EPSG:4326"}),
         },
         coords={
-            "time": ("time", np.array([t for t, _ in times]), {
+            "time": ("time", times, {
                 "standard_name": "time", "long_name": "time", "axis": "T", "units": t_units,
                 "calendar": "standard", "comment": t_note}),
             "lat": ("lat", lat, {"standard_name": "latitude", "long_name": "latitude", "units": "degrees_north",
@@ -256,8 +286,3 @@ def write_m_netcdf(case_path: str | Path, out: str | Path | None = None, spacing
             "case_crs": crs_name,
         },
     )
-    enc = {"m": {"_FillValue": np.nan, "zlib": True, "complevel": 4, "shuffle": True}, "cell_area": {"_FillValue": None},
-           "remaining": {"_FillValue": None},
-           "time": {"_FillValue": None, "dtype": "float64"}, "lat": {"_FillValue": None},
-           "lon": {"_FillValue": None}}
-    return atomic_write(out, lambda p: ds.to_netcdf(p, format="NETCDF4", encoding=enc))

@@ -15,23 +15,33 @@ tolerance `eps` (m): every recorded position (one per control step) lies within 
 waypoint polyline, and between two recorded positions the flown arc strays at most its sagitta
 r (1 - cos(omega dt / 2)) from their chord, so the whole flown path lies within eps + that sagitta
 (the `cross_track_bound_m` of each plan, written into it) of the waypoints.
+
+Each run's plans replace the last run's wholly: they are written into a new hidden folder beside
+`plans/` and swapped in, so that no plan of an earlier run (an agent or a flight the new run does
+not have) is left to be flown. A file of someone else's in `plans/` (any name that is not a plan's)
+is kept: then the new plans are moved in one by one and the earlier run's plan files removed.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 from xml.sax.saxutils import escape
 
 import numpy as np
 
+from ergosearch.case.layout import is_plan_file, is_temporary
+from ergosearch.case.output import exchange
 from ergosearch.case.rules import domain_from_settings
 from ergosearch.domain.epoch import iso
-from ergosearch.products.exports import atomic_write, clock_text, flights_of, geographic_case, read_agents
+from ergosearch.domain.terms import CaseFileError
+from ergosearch.products.exports import clock_text, flights_of, geographic_case, read_agents
 
-__all__ = ["FlightPlan", "flight_plans", "write_flight_plans", "thin"]
+__all__ = ["FlightPlan", "flight_plans", "write_flight_plans", "thin", "check_eps", "check_plans_folder"]
 
 MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_TAKEOFF = 16, 22
 MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_RELATIVE_ALT = 0, 3
@@ -93,8 +103,7 @@ def thin(xy: np.ndarray, eps: float) -> np.ndarray:
 
 def flight_plans(case_path: str | Path, eps: float = DEFAULT_EPS) -> list[FlightPlan]:
     """The flight plans of a run, from postProcessing/agents.csv."""
-    if not (math.isfinite(eps) and eps > 0):
-        raise ValueError(f"the waypoint tolerance must be a number of metres > 0, got {eps:g}")
+    check_eps(eps)
     c = geographic_case(case_path)
     s = c.settings
     a = read_agents(c.layout.agents)
@@ -192,17 +201,66 @@ def _gpx(plans: list[FlightPlan], title: str) -> str:
     return "\n".join(out) + "\n"
 
 
+def check_eps(eps: float) -> float:
+    """The waypoint tolerance (m), if it is a number > 0 (ValueError naming --tolerance otherwise)."""
+    if not (isinstance(eps, (int, float)) and math.isfinite(eps) and eps > 0):
+        raise ValueError(f"--tolerance: the waypoint tolerance must be a number of metres > 0, got {eps:g}")
+    return float(eps)
+
+
+def check_plans_folder(folder: Path) -> None:
+    """Refuse (CaseFileError naming it) a plans folder ergosearch may not write into: a link, a file."""
+    if folder.is_symlink() or (os.path.lexists(folder) and not folder.is_dir()):
+        raise CaseFileError(f"{folder}: {'a link' if folder.is_symlink() else 'a file'}, not the folder of flight "
+                            "plans ergosearch writes: move it away")
+
+
 def write_flight_plans(case_path: str | Path, out: str | Path | None = None, eps: float = DEFAULT_EPS) -> list[Path]:
-    """Write the flight plans of a run into `out` (default CASE/postProcessing/plans); returns the paths."""
+    """Write the flight plans of a run into `out` (default CASE/postProcessing/plans), replacing the
+    plan files of an earlier run there; returns the paths."""
+    check_eps(eps)
     c = geographic_case(case_path)
     plans = flight_plans(case_path, eps)
-    folder = Path(out) if out is not None else c.layout.post / "plans"
+    folder = Path(out) if out is not None else c.layout.plans
+    check_plans_folder(folder)
     title = f"{c.settings['name']}: flights" + (f" (loss of the targets {iso(c.epoch)})" if c.epoch is not None else "")
-    written = []
+    texts = {}
     for p in plans:
-        written.append(atomic_write(folder / f"{p.name}.plan",
-                                     lambda f, p=p: f.write_text(json.dumps(_qgc_plan(p), indent=1))))
-        written.append(atomic_write(folder / f"{p.name}.waypoints", lambda f, p=p: f.write_text(_waypoints(p))))
-    written.append(atomic_write(folder / "flights.kml", lambda f: f.write_text(_kml(plans, title))))
-    written.append(atomic_write(folder / "flights.gpx", lambda f: f.write_text(_gpx(plans, title))))
-    return written
+        texts[f"{p.name}.plan"] = json.dumps(_qgc_plan(p), indent=1)
+        texts[f"{p.name}.waypoints"] = _waypoints(p)
+    texts["flights.kml"] = _kml(plans, title)
+    texts["flights.gpx"] = _gpx(plans, title)
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    stage = folder.parent / f".{folder.name}.tmp-{os.getpid()}"
+    shutil.rmtree(stage, ignore_errors=True)
+    stage.mkdir()
+    try:
+        for name, text in texts.items():
+            with open(stage / name, "w") as f:
+                f.write(text)
+                f.flush()
+                os.fsync(f.fileno())
+        _swap_in(stage, folder, set(texts))
+    except OSError as exc:
+        raise CaseFileError(f"{folder}: the flight plans cannot be written ({exc.strerror or exc}); the earlier "
+                            "ones are kept") from None
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+    return [folder / name for name in texts]
+
+
+def _swap_in(stage: Path, folder: Path, names: set[str]) -> None:
+    """Put the staged plans in place of the earlier ones: the folders swapped when `folder` holds
+    only ergosearch's plan files, else file by file, the other files kept."""
+    if not os.path.lexists(folder):
+        os.rename(stage, folder)
+        return
+    entries = list(folder.iterdir())
+    if all(e.is_file() and not e.is_symlink() and (is_plan_file(e.name) or is_temporary(e.name)) for e in entries):
+        exchange(stage, folder)  # the earlier plans are now in `stage`, removed by the caller
+        return
+    for name in sorted(names):
+        os.replace(stage / name, folder / name)
+    for e in entries:
+        if e.name not in names and is_plan_file(e.name) and e.is_file() and not e.is_symlink():
+            e.unlink()

@@ -1,6 +1,6 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """The report's animation: the domain figure over every written time, as a GIF (pillow) and an
-H.264 MP4 where ffmpeg is on PATH."""
+H.264 MP4 where ffmpeg is on PATH; each written whole or not at all, never through a link."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from PIL import Image
 
+from ergosearch.io.safewrite import atomic_write
 from ergosearch.report.figures import domain_figure, plt
 from ergosearch.report.run import Progress, Run
 
@@ -23,20 +24,24 @@ def ffmpeg() -> str | None:
     return shutil.which("ffmpeg")
 
 
-def encode_mp4(frames: list[np.ndarray], path: Path, fps: float) -> Path:
-    """Encode RGB frames (H,W,3) uint8 to an H.264 MP4 with ffmpeg (must be on PATH)."""
+def encode_mp4(frames: list[np.ndarray], path: Path, fps: float, root: Path | None = None) -> Path:
+    """Encode RGB frames (H,W,3) uint8 to an H.264 MP4 with ffmpeg (must be on PATH), whole or not
+    at all (`io.safewrite.atomic_write`; `root`: the case it belongs to)."""
     exe = ffmpeg()
     if exe is None:
         raise ValueError("ffmpeg is not on PATH")
     h, w = frames[0].shape[:2]
-    cmd = [exe, "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{w}x{h}",
-           "-r", f"{fps:g}", "-i", "-", "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-c:v", "libx264",
-           "-pix_fmt", "yuv420p", str(path)]
-    proc = subprocess.run(cmd, input=b"".join(np.ascontiguousarray(f).tobytes() for f in frames),
-                          capture_output=True)
-    if proc.returncode != 0:
-        raise ValueError(f"{path}: ffmpeg failed ({proc.stderr.decode(errors='replace').strip()[:300]})")
-    return path
+
+    def encode(tmp: Path) -> None:
+        cmd = [exe, "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{w}x{h}",
+               "-r", f"{fps:g}", "-i", "-", "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-c:v", "libx264",
+               "-pix_fmt", "yuv420p", "-f", "mp4", str(tmp)]
+        proc = subprocess.run(cmd, input=b"".join(np.ascontiguousarray(f).tobytes() for f in frames),
+                              capture_output=True)
+        if proc.returncode != 0:
+            raise ValueError(f"{path}: ffmpeg failed ({proc.stderr.decode(errors='replace').strip()[:300]})")
+
+    return atomic_write(path, encode, root)
 
 
 def _rgb(fig: Figure) -> np.ndarray:
@@ -62,10 +67,10 @@ def animate(run: Run, stem: Path, progress: Progress | None = None) -> list[Path
     frames = [f[:h, :w] for f in frames]
     ms = int(np.clip(12000 / max(len(frames), 1), 150, 600))
     images = [Image.fromarray(f).quantize(colors=255, method=Image.Quantize.MEDIANCUT) for f in frames]
-    gif = stem.with_suffix(".gif")
-    images[0].save(gif, save_all=True, append_images=images[1:], duration=ms, loop=0, optimize=False)
+    gif = atomic_write(stem.with_suffix(".gif"), lambda tmp: images[0].save(
+        tmp, format="GIF", save_all=True, append_images=images[1:], duration=ms, loop=0, optimize=False), run.path)
     out = [gif]
     if ffmpeg() is not None:
         say("animation (mp4)", len(times), len(times))
-        out.append(encode_mp4(frames, stem.with_suffix(".mp4"), 1000.0 / ms))
+        out.append(encode_mp4(frames, stem.with_suffix(".mp4"), 1000.0 / ms, run.path))
     return out

@@ -1,6 +1,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """The report's figures (matplotlib, Agg backend: no display needed): the domain at a time, eta and
-kappa over time, the computation time per step, the overlay of several runs."""
+kappa over time, the computation time per step, the overlay of several runs. Case names are
+drawn as plain text (no mathtext: a `$` in a name is a dollar sign)."""
 
 from __future__ import annotations
 
@@ -22,6 +23,7 @@ from matplotlib.path import Path as MplPath  # noqa: E402
 from matplotlib.ticker import FuncFormatter, MaxNLocator  # noqa: E402
 
 from ergosearch.domain.terms import COMPONENTS, DETECTED, LEFT, STRANDED, WATER  # noqa: E402
+from ergosearch.io.safewrite import atomic_write  # noqa: E402
 from ergosearch.products.exports import clock_text  # noqa: E402
 
 if TYPE_CHECKING:
@@ -41,11 +43,13 @@ plt.rcParams.update({"font.size": 9, "axes.titlesize": 10, "axes.labelsize": 9, 
                      "axes.grid": False, "savefig.dpi": DPI})
 
 
-def save(fig: Figure, path: Path) -> Path:
-    """Write a figure as PNG and close it."""
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    return path
+def save(fig: Figure, path: Path, root: Path | None = None) -> Path:
+    """Write a figure as PNG, whole or not at all (`io.safewrite.atomic_write`; `root`: the case it
+    belongs to), and close it."""
+    try:
+        return atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=DPI, format="png"), root)
+    finally:
+        plt.close(fig)
 
 
 # -- units -----------------------------------------------------------------------------------------
@@ -165,6 +169,59 @@ def _nice(x: float) -> float:
     return float((1 if f < 1.5 else 2 if f < 3.5 else 5 if f < 7.5 else 10) * 10 ** e)
 
 
+def _draw_flow(ax, frame: Frame, size: float) -> None:
+    """Flow arrows, scaled to the spacing of the arrows (size: the longer side of the domain, m), with a key."""
+    speed = np.hypot(*frame.arrow_uv.T) if len(frame.arrow_uv) else np.zeros(0)
+    if len(speed) and speed.max() > 0:
+        spacing = size / 22
+        q = ax.quiver(frame.arrow_xy[:, 0], frame.arrow_xy[:, 1], frame.arrow_uv[:, 0], frame.arrow_uv[:, 1],
+                      color="#555555", angles="xy", scale_units="xy", scale=speed.max() / (0.9 * spacing),
+                      width=0.0022, headwidth=4, zorder=4, alpha=0.8)
+        ref = _nice(speed.max() / 2)
+        ax.quiverkey(q, 0.80, 1.02, ref, f"flow {ref:g} m/s", labelpos="E", coordinates="axes",
+                     fontproperties=FontProperties(size=8))
+
+
+def _draw_targets(ax, frame: Frame) -> list:
+    """The targets (in the water, detected, stranded; the count that left); their legend handles."""
+    handles: list = []
+    if frame.targets_xy is not None and len(frame.targets_xy):
+        st = frame.targets_status
+        water = st == WATER
+        det = st == DETECTED
+        ax.scatter(*frame.targets_xy[water].T, s=3, c="k", lw=0, zorder=5)
+        ax.scatter(*frame.targets_xy[det].T, s=14, marker="x", c="#2ca02c", lw=0.9, zorder=5)
+        handles += [Line2D([], [], ls="", marker="o", ms=2.5, c="k", label=f"targets not detected ({water.sum()})"),
+                    Line2D([], [], ls="", marker="x", ms=5, c="#2ca02c", label=f"detected ({det.sum()})")]
+        ashore = st == STRANDED
+        if ashore.any():
+            ax.scatter(*frame.targets_xy[ashore].T, s=6, marker="s", c="#b5651d", lw=0, zorder=5)
+            handles.append(Line2D([], [], ls="", marker="s", ms=3, c="#b5651d", label=f"stranded ({ashore.sum()})"))
+        if (st == LEFT).any():
+            handles.append(Line2D([], [], ls="", label=f"left the domain ({(st == LEFT).sum()})"))
+    return handles
+
+
+def _draw_agents(ax, frame: Frame) -> list:
+    """The agents' tracks and positions with headings; their legend handles."""
+    handles: list = []
+    for i, track in enumerate(frame.tracks):
+        col = AGENT_COLOURS[i % len(AGENT_COLOURS)]
+        if len(track) > 1:
+            ax.plot(track[:, 0], track[:, 1], color=col, lw=0.9, alpha=0.9, zorder=6)
+    for i, (p, th, air) in enumerate(zip(frame.agent_xy, frame.agent_theta, frame.airborne)):
+        col = AGENT_COLOURS[i % len(AGENT_COLOURS)]
+        ax.plot(p[0], p[1], ls="", marker=(3, 0, np.degrees(th) - 90), ms=9, mfc=col if air else "white",
+                mec="k", mew=0.7, zorder=7)
+    if len(frame.agent_xy):
+        what = {None: "trajectory", 0: "trajectory of the last flight"}.get(frame.flight,
+                                                                             "trajectory of the current flight")
+        handles += [Line2D([], [], ls="", marker=(3, 0, -90), ms=8, mfc=AGENT_COLOURS[0], mec="k", mew=0.7,
+                           label=f"agents ({len(frame.agent_xy)}, heading)"),
+                    Line2D([], [], color=AGENT_COLOURS[0], lw=0.9, label=what)]
+    return handles
+
+
 def domain_figure(run: Run, frame: Frame, fig: Figure | None = None) -> Figure:
     """The domain at a time: u as a filled contour, land, coast and open sea, flow arrows, the
     agents' current flight, the targets (detected and not) and the base."""
@@ -194,46 +251,8 @@ def domain_figure(run: Run, frame: Frame, fig: Figure | None = None) -> Figure:
         ax.plot(line[:, 0], line[:, 1], color="#4a6fa5" if open_sea else "k", lw=0.9 if open_sea else 1.1,
                 ls="--" if open_sea else "-", zorder=3)
 
-    handles: list = []
-    speed = np.hypot(*frame.arrow_uv.T) if len(frame.arrow_uv) else np.zeros(0)
-    if len(speed) and speed.max() > 0:
-        spacing = max(w, h) / 22
-        q = ax.quiver(frame.arrow_xy[:, 0], frame.arrow_xy[:, 1], frame.arrow_uv[:, 0], frame.arrow_uv[:, 1],
-                      color="#555555", angles="xy", scale_units="xy", scale=speed.max() / (0.9 * spacing),
-                      width=0.0022, headwidth=4, zorder=4, alpha=0.8)
-        ref = _nice(speed.max() / 2)
-        ax.quiverkey(q, 0.80, 1.02, ref, f"flow {ref:g} m/s", labelpos="E", coordinates="axes",
-                     fontproperties=FontProperties(size=8))
-
-    if frame.targets_xy is not None and len(frame.targets_xy):
-        st = frame.targets_status
-        water = st == WATER
-        det = st == DETECTED
-        ax.scatter(*frame.targets_xy[water].T, s=3, c="k", lw=0, zorder=5)
-        ax.scatter(*frame.targets_xy[det].T, s=14, marker="x", c="#2ca02c", lw=0.9, zorder=5)
-        handles += [Line2D([], [], ls="", marker="o", ms=2.5, c="k", label=f"targets not detected ({water.sum()})"),
-                    Line2D([], [], ls="", marker="x", ms=5, c="#2ca02c", label=f"detected ({det.sum()})")]
-        ashore = st == STRANDED
-        if ashore.any():
-            ax.scatter(*frame.targets_xy[ashore].T, s=6, marker="s", c="#b5651d", lw=0, zorder=5)
-            handles.append(Line2D([], [], ls="", marker="s", ms=3, c="#b5651d", label=f"stranded ({ashore.sum()})"))
-        if (st == LEFT).any():
-            handles.append(Line2D([], [], ls="", label=f"left the domain ({(st == LEFT).sum()})"))
-
-    for i, track in enumerate(frame.tracks):
-        col = AGENT_COLOURS[i % len(AGENT_COLOURS)]
-        if len(track) > 1:
-            ax.plot(track[:, 0], track[:, 1], color=col, lw=0.9, alpha=0.9, zorder=6)
-    for i, (p, th, air) in enumerate(zip(frame.agent_xy, frame.agent_theta, frame.airborne)):
-        col = AGENT_COLOURS[i % len(AGENT_COLOURS)]
-        ax.plot(p[0], p[1], ls="", marker=(3, 0, np.degrees(th) - 90), ms=9, mfc=col if air else "white",
-                mec="k", mew=0.7, zorder=7)
-    if len(frame.agent_xy):
-        what = {None: "trajectory", 0: "trajectory of the last flight"}.get(frame.flight,
-                                                                             "trajectory of the current flight")
-        handles += [Line2D([], [], ls="", marker=(3, 0, -90), ms=8, mfc=AGENT_COLOURS[0], mec="k", mew=0.7,
-                           label=f"agents ({len(frame.agent_xy)}, heading)"),
-                    Line2D([], [], color=AGENT_COLOURS[0], lw=0.9, label=what)]
+    _draw_flow(ax, frame, max(w, h))
+    handles = _draw_targets(ax, frame) + _draw_agents(ax, frame)
     if run.base is not None:
         ax.plot(*run.base, ls="", marker="*", ms=13, mfc="gold", mec="k", mew=0.8, zorder=8)
         handles.append(Line2D([], [], ls="", marker="*", ms=10, mfc="gold", mec="k", label="base"))
@@ -255,7 +274,7 @@ def domain_figure(run: Run, frame: Frame, fig: Figure | None = None) -> Figure:
     at = clock(run, frame.time)
     ax.set_title(f"{run.settings['name']} ({run.method}): t = {_fmt_time(frame.time)}{f', {at}' if at else ''}"
                  f"{flight}\n"
-                 f"η = {frame.eta:.3f}, κ = {frame.kappa:.3f}", loc="left")
+                 f"η = {frame.eta:.3f}, κ = {frame.kappa:.3f}", loc="left", parse_math=False)
     if handles:
         fig.legend(handles=handles, loc="outside lower center", ncol=3, frameon=False)
     return fig
@@ -305,7 +324,7 @@ def eta_kappa_figure(run: Run) -> Figure:
     ax.grid(alpha=0.3)
     ax.legend(loc="upper left", frameon=False)
     ax.set_title(f"{run.settings['name']} ({run.method}): η = {m['eta'][-1]:.3f}, κ = {m['kappa'][-1]:.3f} "
-                 f"at t = {_fmt_time(float(m['time'][-1]))}", loc="left")
+                 f"at t = {_fmt_time(float(m['time'][-1]))}", loc="left", parse_math=False)
     return fig
 
 
@@ -332,7 +351,7 @@ def timing_figure(run: Run) -> Figure:
     ax.grid(alpha=0.3, which="major")
     ax.legend(loc="upper center", ncol=3, frameon=False, bbox_to_anchor=(0.5, -0.16))
     ax.set_title(f"{run.settings['name']} ({run.method}): median step {_ms(np.median(total))} ms, "
-                 f"max {_ms(total.max())} ms, Δt = {run.dt * 1e3:g} ms", loc="left")
+                 f"max {_ms(total.max())} ms, Δt = {run.dt * 1e3:g} ms", loc="left", parse_math=False)
     mean = ms.mean(axis=1)
     y = np.arange(len(comps))[::-1]
     bx.barh(y, mean, color=COMPONENT_COLOURS[:len(comps)])
@@ -370,6 +389,7 @@ def overlay_figure(runs: list[Run], time: float | None = None) -> Figure:
         _clock_axis(ax, runs[0], div)
     ax.set_ylabel("fraction of the targets / probability")
     ax.grid(alpha=0.3)
-    ax.legend(handles=handles, loc="upper left", frameon=False)
-    ax.set_title("η and κ over time: " + " vs ".join(r.name for r in runs), loc="left")
+    for text in ax.legend(handles=handles, loc="upper left", frameon=False).get_texts():
+        text.set_parse_math(False)  # the labels hold case names: plain text
+    ax.set_title("η and κ over time: " + " vs ".join(r.name for r in runs), loc="left", parse_math=False)
     return fig

@@ -33,7 +33,8 @@ from scipy.spatial import cKDTree
 
 from ergosearch.case.output import read_start, read_time
 from ergosearch.domain.terms import DETECTED
-from ergosearch.products.exports import COORD_DECIMALS, atomic_write, clock_text, geographic_case, trajectories
+from ergosearch.io.safewrite import atomic_write, check_file
+from ergosearch.products.exports import COORD_DECIMALS, clock_text, geographic_case, trajectories
 from ergosearch.report.run import Run
 
 __all__ = ["write_html", "MAX_FRAMES", "ASSETS"]
@@ -182,9 +183,10 @@ def write_html(case_path: str | Path, out: str | Path | None = None, max_frames:
                tiles: str | None = None, progress=None) -> Path:
     """Write the page (default CASE/report/map.html); returns its path. `tiles`: an optional XYZ tile
     URL (the page then needs the network for the background map only)."""
-    data = page_data(case_path, max_frames, progress)
     c = geographic_case(case_path)
-    out = Path(out) if out is not None else c.layout.report / "map.html"
+    root = c.path if out is None else None  # None: the case that holds `out`, if any
+    out = check_file(Path(out) if out is not None else c.layout.report / "map.html", root)
+    data = page_data(case_path, max_frames, progress)
     js, css = _leaflet()
     def script_json(v) -> str:  # JSON inside <script>: no '<' that could end or open a tag
         return json.dumps(v, separators=(",", ":")).replace("<", "\\u003c")
@@ -197,7 +199,7 @@ def write_html(case_path: str | Path, out: str | Path | None = None, max_frames:
     head = head.replace("/*LEAFLET_JS*/", js)
     tail_a, tail_b = tail.split("/*TILES*/null", 1)
     page = head + script_json(data) + tail_a + script_json(tiles) + tail_b
-    return atomic_write(out, lambda p: p.write_text(page, encoding="utf-8"))
+    return atomic_write(out, lambda p: p.write_text(page, encoding="utf-8"), root)
 
 
 def _escape(text: str) -> str:

@@ -11,9 +11,10 @@ import numpy as np
 
 from ergosearch.case.layout import time_name
 from ergosearch.domain.terms import CaseFileError
+from ergosearch.io.safewrite import atomic_write
 from ergosearch.report.run import Frame, Run
 
-__all__ = ["write_vtk"]
+__all__ = ["write_vtk", "vtk_paths"]
 
 
 def _fvm_cells_2d(run: Run) -> tuple[np.ndarray, list[tuple[str, np.ndarray]], np.ndarray]:
@@ -37,20 +38,26 @@ def _fvm_cells_2d(run: Run) -> tuple[np.ndarray, list[tuple[str, np.ndarray]], n
     return mesh.points[used], blocks, np.concatenate(order)
 
 
+def vtk_paths(folder: Path, t: float) -> list[Path]:
+    """The files `write_vtk` writes for time t (s): m_<t>.vtu and u_<t>.vtu."""
+    name = time_name(t)
+    return [folder / f"m_{name}.vtu", folder / f"u_{name}.vtu"]
+
+
 def write_vtk(run: Run, frame: Frame, folder: Path) -> list[Path]:
     """m_<t>.vtu (m, 1/m^2, cell data on the FVM cells) and u_<t>.vtu (u and the nodal m, 1/m^2,
-    point data on the FEM triangles), both in the plane of the mesh's back faces (z = min z)."""
-    folder.mkdir(parents=True, exist_ok=True)
-    name = time_name(frame.time)
+    point data on the FEM triangles), both in the plane of the mesh's back faces (z = min z); each
+    written whole or not at all, never through a link (`io.safewrite.atomic_write`)."""
+    p_m, p_u = vtk_paths(folder, frame.time)
     points, blocks, cells = _fvm_cells_2d(run)
-    p_m = folder / f"m_{name}.vtu"
     sizes = [len(c) for _, c in blocks]
     split = np.split(cells, np.cumsum(sizes)[:-1])
-    meshio.write(p_m, meshio.Mesh(points, blocks, cell_data={"m": [frame.m[c] for c in split],
-                                                            "cell": [c.astype(np.int64) for c in split]}))
+    m_mesh = meshio.Mesh(points, blocks, cell_data={"m": [frame.m[c] for c in split],
+                                                    "cell": [c.astype(np.int64) for c in split]})
+    atomic_write(p_m, lambda tmp: meshio.write(tmp, m_mesh, file_format="vtu"), run.path)
     fem = run.case.fem
     z = np.full(len(fem.points), float(run.case.mesh.points[:, 2].min()))
-    p_u = folder / f"u_{name}.vtu"
-    meshio.write(p_u, meshio.Mesh(np.column_stack([fem.points[:, :2], z]), [("triangle", fem.triangles)],
-                                  point_data={"u": frame.u, "m": run.potential.nodal_m(frame.m)}))
+    u_mesh = meshio.Mesh(np.column_stack([fem.points[:, :2], z]), [("triangle", fem.triangles)],
+                         point_data={"u": frame.u, "m": run.potential.nodal_m(frame.m)})
+    atomic_write(p_u, lambda tmp: meshio.write(tmp, u_mesh, file_format="vtu"), run.path)
     return [p_m, p_u]

@@ -17,7 +17,6 @@ from types import MappingProxyType
 from typing import Any
 
 import numpy as np
-import yaml
 
 from ergosearch.case import settings as settings_mod
 from ergosearch.case.folder import Case
@@ -176,7 +175,7 @@ def effective_settings(case: Case, method: str | None, overrides: list[str]) -> 
     if not overrides and method is None:
         return s
     path = case.layout.setup
-    raw = settings_mod.apply_overrides(yaml.safe_load(path.read_text()) or {}, overrides, "--set")
+    raw = settings_mod.apply_overrides(settings_mod.read_raw(path) or {}, overrides, "--set")
     if method is not None:
         raw.setdefault("control", {})["method"] = method
     return settings_mod.validate(raw, f"{path} with --set/--method")

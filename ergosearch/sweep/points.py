@@ -26,17 +26,18 @@ from pathlib import Path
 import numpy as np
 
 from ergosearch.case import settings as settings_mod
-from ergosearch.case.builder import SETUP_HEADER, build_case
+from ergosearch.case.builder import SETUP_HEADER, build_case, check_replaceable, is_our_case, not_ours
 from ergosearch.case.foamfiles import write_system
 from ergosearch.case.folder import Case
 from ergosearch.case.layout import CaseLayout, time_name
 from ergosearch.case.lock import CaseLock
-from ergosearch.case.output import clear_after, last_time, latest_time
+from ergosearch.case.output import clear_after, last_time, latest_time, remove_start
 from ergosearch.physics.flow import cell_velocity, mean_speed
 from ergosearch.search.runsetup import Steps
 
 __all__ = ["LAMBDAS", "METHODS", "BASE", "MARKER", "ERROR_FILE", "SweepError", "lambda_name", "point_name", "Point",
-           "nominal_flow", "make_points", "write_json", "read_json", "ensure_base", "prepare_point", "is_finished"]
+           "nominal_flow", "make_points", "write_json", "read_json", "ensure_base", "prepare_point", "is_finished",
+           "check_point_folder"]
 
 
 LAMBDAS = (0.25, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0, 200.0, 500.0, 1000.0)
@@ -145,18 +146,25 @@ def read_json(path: Path) -> dict | None:
         return None
 
 
-def ensure_base(root: Path, template: str, overrides: list[str], force: bool, say=lambda msg: None) -> dict:
-    """The base case ROOT/base (built from the template once) and its nominal flow (its marker)."""
+def ensure_base(root: Path, template: str, overrides: list[str], force: bool, say=lambda msg: None,
+                report_only: bool = False) -> dict:
+    """The base case ROOT/base (built from the template once) and its nominal flow (its marker). A
+    ROOT/base that is not a case ergosearch wrote, or holds files it did not write, is refused (never
+    rebuilt over); with `report_only` nothing is built: a missing base is refused."""
     base = root / BASE
     marker = base / BASE_MARKER
     want = {"template": template, "set": list(overrides)}
-    info = read_json(marker)
-    if not force and base.is_dir() and info is not None:
+    info = read_json(marker) if is_our_case(base) else None
+    if (report_only or not force) and info is not None:
         if {"template": info.get("template"), "set": info.get("set")} != want:
             raise SweepError(f"{base}: the base case was made from {info.get('template')} with --set "
                              f"{info.get('set')}, not {template} with {list(overrides)}; use --force to rebuild "
                              f"it (every point then runs again) or another --root")
         return info
+    if report_only:
+        raise SweepError(f"{base}: no base case of a sweep ({'no ' + BASE_MARKER if is_our_case(base) else 'not a case'}"
+                         "); --report-only runs and writes nothing there: run the sweep first")
+    check_replaceable(base, force=True)  # a folder of anyone else's is refused, not rebuilt over
     say(f"init {template} {base}" + (" " + " ".join(f"--set {o}" for o in overrides) if overrides else ""))
     t0 = time.perf_counter()
     report = build_case(template, base, overrides, force=True)
@@ -199,17 +207,33 @@ def prepare_point(root: Path, base: Path, base_settings: dict, p: Point, force: 
             lay = CaseLayout(path)
             for f in [*lay.run_logs, lay.targets, lay.used_setup, path / MARKER, path / ERROR_FILE]:
                 f.unlink(missing_ok=True)
-            shutil.rmtree(lay.time_dir(0.0) / "uniform", ignore_errors=True)
+            remove_start(path)
         return True
     return False
+
+
+def check_point_folder(path: Path, force: bool) -> None:
+    """Refuse (SweepError naming it) a point's folder the sweep may not write into: one that is not a
+    case ergosearch wrote, or, to be replaced (`force`), one holding files it did not write."""
+    if not os.path.lexists(path):
+        return
+    if not is_our_case(path):
+        raise SweepError(f"{path}: not a case ergosearch wrote (a sweep point's name); the sweep writes its point "
+                         "there: move it away or use another --root")
+    foreign = not_ours(path) if force else []
+    if foreign:
+        raise SweepError(f"{path}: holds files ergosearch did not write ({', '.join(foreign[:5])}"
+                         f"{', ...' if len(foreign) > 5 else ''}); --force replaces only what it wrote: move them out")
 
 
 def _must_restart(root: Path, base: Path, base_settings: dict, p: Point, force: bool) -> bool:
     path = root / p.name
     s = _point_settings(base_settings, p)
+    check_point_folder(path, force)
     if force and path.exists():
         old = root / f".{p.name}.old-{os.getpid()}"
         with CaseLock(path, "sweep --force: replacing a point"):  # CaseBusy while an earlier task still writes it
+            check_point_folder(path, force)
             path.rename(old)
         shutil.rmtree(old, ignore_errors=True)
     if not path.is_dir():

@@ -45,14 +45,16 @@ from ergosearch.sweep.points import (
     METHODS,
     Point,
     SweepError,
+    check_point_folder,
     ensure_base,
     is_finished,
     make_points,
+    point_name,
     prepare_point,
     read_json,
     write_json,
 )
-from ergosearch.sweep.results import CSV_NAME, PNG_NAME, collect, plot, write_csv
+from ergosearch.sweep.results import CSV_COLUMNS, CSV_NAME, PNG_NAME, collect, plot, write_csv
 
 __all__ = ["run_sweep", "run_point", "dask_client", "SweepResult", "THREAD_ENV"]
 
@@ -181,18 +183,14 @@ def run_sweep(lambdas: Sequence[float] = LAMBDAS, methods: Sequence[str] = METHO
     if duration is not None and not (math.isfinite(duration) and duration > 0):
         raise SweepError(f"--duration: must be a number of seconds > 0, got {duration}")
     root = Path(root).resolve()
+    _check_root(root, lambdas, methods, seeds, only, force, report_only)
     root.mkdir(parents=True, exist_ok=True)
-    info = ensure_base(root, template, list(overrides), force and not only, say)
+    info = ensure_base(root, template, list(overrides), force and not only, say, report_only=report_only)
     base = root / BASE
     base_settings = Case(base).settings
     T = float(duration if duration is not None else base_settings["control"]["duration"])
     points = make_points(lambdas, methods, seeds, T, float(base_settings["control"]["dt"]), info["agent_speed"],
                      info["mean_speed"])
-    names = {p.name for p in points}
-    unknown = [n for n in only if n not in names]
-    if unknown:
-        raise SweepError(f"--only: {', '.join(unknown)} is not a point of this sweep (points: "
-                         f"{', '.join(sorted(names))})")
     result = SweepResult(root=root, points=points, nominal=info)
     selected = [p for p in points if not only or p.name in only]
     todo: list[tuple[Point, bool]] = []
@@ -227,6 +225,40 @@ def run_sweep(lambdas: Sequence[float] = LAMBDAS, methods: Sequence[str] = METHO
     result.png = plot(root / PNG_NAME, result.rows, nominal=info["lambda"]) if result.rows else None
     result.seconds = time.perf_counter() - t_start
     return result
+
+
+def _check_root(root: Path, lambdas: list[float], methods: list[str], seeds: list[int], only: Sequence[str],
+                force: bool, report_only: bool) -> None:
+    """Everything a sweep could refuse about its folder, before anything is written: ROOT a file,
+    --only naming no point, a point's folder that is not ergosearch's (`check_point_folder`), a
+    sweep.csv or sweep.png of anyone else's; with --report-only, a ROOT that does not exist."""
+    names = {point_name(lam, m, sd, len(seeds) > 1) for lam in lambdas for m in methods for sd in seeds}
+    unknown = [n for n in only if n not in names]
+    if unknown:
+        raise SweepError(f"--only: {', '.join(unknown)} is not a point of this sweep (points: "
+                         f"{', '.join(sorted(names))})")
+    if os.path.lexists(root) and not root.is_dir():
+        raise SweepError(f"{root}: not a folder (--root: the folder of the sweep's cases)")
+    if report_only and not root.is_dir():
+        raise SweepError(f"{root}: no such sweep folder; --report-only runs and writes nothing: run the sweep first")
+    if not root.is_dir():
+        return
+    for name in sorted(n for n in names if not only or n in only):
+        check_point_folder(root / name, force)
+    csv_path, png_path = root / CSV_NAME, root / PNG_NAME
+    ours_csv = False
+    if os.path.lexists(csv_path):
+        try:
+            with open(csv_path, newline="") as f:
+                ours_csv = not csv_path.is_symlink() and f.readline().startswith(",".join(CSV_COLUMNS[:6]) + ",")
+        except (OSError, UnicodeDecodeError):
+            ours_csv = False
+        if not ours_csv:
+            raise SweepError(f"{csv_path}: not a sweep table ergosearch wrote; the sweep writes its {CSV_NAME} there: "
+                             "move it away or use another --root")
+    if os.path.lexists(png_path) and (png_path.is_symlink() or not png_path.is_file() or not ours_csv):
+        raise SweepError(f"{png_path}: not a sweep figure ergosearch drew (no sweep table {CSV_NAME} of its own beside "
+                         "it); the sweep draws its figure there: move it away or use another --root")
 
 
 def _run_on(client: Any, todo: list[tuple[Point, bool]], root: Path, result: SweepResult, console: Console) -> None:

@@ -104,9 +104,12 @@ def test_a_users_own_U_and_m_are_used_and_the_cache_follows(small_cavity):
 def test_init_refuses_an_existing_case_and_replaces_it_with_force(small_cavity):
     with pytest.raises(CaseFileError, match="exists already .use --force"):
         build_case("cavity", small_cavity, ["mesh.fvm_cell_size=0.02"])
-    (small_cavity / "marker").write_text("old")
+    (small_cavity / "marker").write_text("old")  # a user's file: --force replaces only what ergosearch wrote
+    with pytest.raises(CaseFileError, match="holds files ergosearch did not write .marker."):
+        build_case("cavity", small_cavity, ["mesh.fvm_cell_size=0.05", "mesh.fem_size=0.1"], force=True)
+    assert (small_cavity / "marker").read_text() == "old"
+    (small_cavity / "marker").unlink()
     build_case("cavity", small_cavity, ["mesh.fvm_cell_size=0.05", "mesh.fem_size=0.1"], force=True)
-    assert not (small_cavity / "marker").exists()
     assert Case(small_cavity).mesh.n_cells == 20 * 20 - 2 * 8
 
 

@@ -9,10 +9,10 @@ import xarray as xr
 from datafiles import SMALL_UNIJE
 
 from ergosearch.case.builder import build_case
-from ergosearch.case.foamfiles import DIM_M, boundary_m
 from ergosearch.case.folder import Case
+from ergosearch.case.output import TimeState, write_time
 from ergosearch.domain.geometry import Projection
-from ergosearch.io.foamio import read_field, write_field
+from ergosearch.io.foamio import read_field
 from ergosearch.mesh.fvmesh import infer_grid
 from ergosearch.products.exports import write_m_netcdf, write_trajectories_geojson
 
@@ -42,7 +42,7 @@ def run_case(tmp_path_factory):
     rng = np.random.default_rng(0)
     for t in (300, 600):
         m = c.m0 * rng.uniform(0.5, 1.0, c.mesh.n_cells)
-        write_field(path / str(t) / "m", m, boundary_m(c.mesh), DIM_M, location=str(t))
+        write_time(path, c.mesh, TimeState(time=float(t), step=t // 60, m=m, meta={"setup": {}}, arrays={}))
     return path, np.array(rows, dtype=float)
 
 
