@@ -8,6 +8,7 @@ STAMP  := $(VENV)/.installed
 OPENFOAM_BASHRC := /usr/share/openfoam/etc/bashrc
 DEMO   ?= cases/demo
 PYTEST_ARGS ?=
+TEST_WORKERS ?= 2   # pytest-xdist workers: one per core of the 2-core machines the suite is sized for
 
 .PHONY: all install demo test test-all bench sweep scenarios openfoam browser map-picture docs cavity-flow clean
 
@@ -49,7 +50,7 @@ browser:
 ## test: install, install OpenFOAM and Chromium, run the whole test suite (under 20 minutes on 2 cores)
 test: $(STAMP) openfoam browser
 	$(VENV)/bin/ruff check .
-	$(PY) -m pytest -q $(PYTEST_ARGS)
+	$(PY) -m pytest -q -n $(TEST_WORKERS) $(PYTEST_ARGS)
 
 ## bench: speed benchmarks, side by side with the baselines; JSON in bench/results/
 bench: $(STAMP) openfoam
