@@ -88,13 +88,13 @@ def check_products(case: str | Path | Case, out: Path | None = None, spacing: fl
     geographic = isinstance(case, Case) and case.settings["domain"]["kind"] == "geojson"
     c = case if geographic else geographic_case(case.path if isinstance(case, Case) else case)  # refused: no geojson
     folder = Path(out) if out is not None else c.layout.post
-    check_export_paths(c, None if out is None else folder)  # no planted link among them
     if os.path.lexists(folder) and not folder.is_dir():
         raise CaseFileError(f"{folder}: not a folder (the exports are written into it): move it away or give another "
                             "--out")
     _check_replace(folder / "trajectories.geojson", ours_geojson)
     _check_replace(folder / "m.nc", ours_netcdf)
     check_plans_folder(folder / "plans")
+    check_export_paths(c, None if out is None else folder)  # no planted link among them, nor a folder out
     if not grid:
         return
     h = spacing or float(np.sqrt(np.mean(c.mesh.cell_areas)))
