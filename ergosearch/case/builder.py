@@ -39,6 +39,7 @@ from ergosearch.domain.terms import CaseFileError, SettingsError
 from ergosearch.io.cfcurrents import read_currents
 from ergosearch.io.foamio import write_field
 from ergosearch.io.opendrift import kde_density
+from ergosearch.io.safewrite import process_alive
 from ergosearch.mesh.femmesh import triangulate, write_msh
 from ergosearch.mesh.fvmesh import structured_mesh, write_polymesh
 from ergosearch.physics.currents import Snapshots, cavity_flow, channel_flow, currents_on_mesh, lattice_flow
@@ -205,16 +206,6 @@ def _temporary(dest: Path, old: bool = False) -> Path:
     return dest.parent / f".es-{digest}-{os.getpid()}{'.old' if old else ''}"
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except (PermissionError, OverflowError):
-        return True
-    return True
-
-
 def _clear_stale(dest: Path) -> None:
     """Remove the temporaries an init of `dest` left when it was killed (its pid dead, the name its
     own pattern, the contents a case's); a case left aside by an interrupted swap goes back in place."""
@@ -222,7 +213,7 @@ def _clear_stale(dest: Path) -> None:
     ours = re.compile(rf"\.es-{digest}-(\d+)(\.old)?|{re.escape('.' + dest.name)}\.(?:tmp|old)-(\d+)")
     for e in dest.parent.iterdir():
         m = ours.fullmatch(e.name)
-        if m is None or e.is_symlink() or not e.is_dir() or _alive(int(m.group(1) or m.group(3))):
+        if m is None or e.is_symlink() or not e.is_dir() or process_alive(int(m.group(1) or m.group(3))):
             continue
         aside = m.group(2) is not None or e.name.startswith(f".{dest.name}.old-")
         if aside and not os.path.lexists(dest) and is_our_case(e):

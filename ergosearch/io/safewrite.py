@@ -29,7 +29,7 @@ from pathlib import Path
 
 from ergosearch.domain.terms import CaseFileError
 
-__all__ = ["atomic_write", "check_file", "check_folder", "case_root_of", "clear_stale", "TMP_MARK"]
+__all__ = ["atomic_write", "check_file", "check_folder", "case_root_of", "clear_stale", "process_alive", "TMP_MARK"]
 
 TMP_MARK = ".es-tmp-"
 _TMP_NAME = re.compile(r"^\..*\.es-tmp-(\d+)-[a-z0-9_]{8}(\.[^/]*)?$")
@@ -101,7 +101,8 @@ def check_file(out: Path, root: Path | None = None) -> Path:
     return out
 
 
-def _alive(pid: int) -> bool:
+def process_alive(pid: int) -> bool:
+    """Whether a process of this pid is alive (one we may not signal counts as alive)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -121,7 +122,7 @@ def clear_stale(folder: Path) -> list[Path]:
         return removed
     for e in entries:
         m = _TMP_NAME.match(e.name)
-        if m is None or int(m.group(1)) == os.getpid() or _alive(int(m.group(1))):
+        if m is None or int(m.group(1)) == os.getpid() or process_alive(int(m.group(1))):
             continue
         try:
             if e.is_file(follow_symlinks=False):
