@@ -24,9 +24,13 @@ def test_the_suite_holds_at_least_two_hundred_faults():
     assert sum(counts.values()) >= 200, counts
 
 
-if __name__ == "__main__":
+if __name__ == "__main__":  # python tests/test_fault_count.py -> bench/results/faults.json (the README's counts)
+    import json
     import sys
 
     sys.path.insert(0, str(HERE))
     c = held()
-    print(c, sum(c.values()))
+    out = HERE.parent / "bench/results/faults.json"
+    out.write_text(json.dumps({"command": "python tests/test_fault_count.py", "per_file": c,
+                               "total": sum(c.values())}, indent=1) + "\n")
+    print(c, sum(c.values()), "->", out)
