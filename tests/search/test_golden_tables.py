@@ -1,6 +1,9 @@
 """The search parted by role computes what the search before it did: the metrics, agents and
-targets tables of small template runs and of a leeway run, byte for byte against the tables that
-commit de16012 wrote (held in tests/data/golden/, made by tests/data/golden/cases.py there).
+targets tables of small template runs, byte for byte against the tables that commit de16012 wrote
+(held in tests/data/golden/, made by tests/data/golden/cases.py there, with the numpy, scipy and
+numba pyproject.toml pins: another build may sum in another order and move last digits), and of a
+leeway run against those made when m became the Leeway ensemble's members (the runs without a
+leeway are one member: their tables did not change).
 
 A refactoring that changes one operation's order in a float sum fails here."""
 
