@@ -109,6 +109,7 @@ def init(
     from ergosearch.case import settings as settings_mod
     from ergosearch.case.builder import build_case
     from ergosearch.case.layout import CaseLayout
+    from ergosearch.search.boxloss import init_box_loss_lines
 
     with _bad_input(case):
         with Progress(SpinnerColumn(), TextColumn("[progress.description]{task.description}"), TimeElapsedColumn(),
@@ -119,7 +120,9 @@ def init(
             _written["note"] = f"the case {report.path} was written whole"
     with _bad_input(case):
         _print_init(report)
-        _warn(settings_mod.run_warnings(settings_mod.load(CaseLayout(report.path).setup)))
+        s = settings_mod.load(CaseLayout(report.path).setup)
+        _warn(settings_mod.run_warnings(s))
+        _warn(init_box_loss_lines(report.path, s))
 
 
 def _warn(lines: list[str]) -> None:
@@ -170,6 +173,7 @@ def run(
     from ergosearch.case.folder import Case
     from ergosearch.case.settings import run_warnings
     from ergosearch.products import check_run_writes, write_run_products
+    from ergosearch.search.boxloss import box_loss_lines, measured_loss_lines
     from ergosearch.search.loop import Search, effective_settings
 
     with _bad_input(case):
@@ -181,6 +185,8 @@ def run(
         su = search.setup
         check_run_writes(c, su.steps, su.k0, restart)
         _warn(run_warnings(s))
+        box_warning, box_share = box_loss_lines(c, su)
+        _warn(box_warning)
         console.print(f"case {case}: {c.mesh.n_cells:,} cells, {len(flux)} flow snapshot(s), "
                       f"{su.diffusion.describe()}, method {su.method}; fluxes: {rep}; targets: {su.targets_note}"
                       f"{_leeway_note(su.forcing)}", markup=False)
@@ -201,6 +207,15 @@ def run(
             _written["note"] = (f"the run finished at t = {summary.time:g} s; its tables ({summary.metrics.parent}) "
                                 "and time folders are whole")
         _print_run(case, summary)
+        _warn(measured_loss_lines(summary.metrics, box_share))
+
+
+def _add_eta_rows(table: Table, eta: float, pos: float, outflow: float) -> None:
+    """eta's row; once m has left the box, POS first as the crew's figure (`search.boxloss.eta_rows`)."""
+    from ergosearch.search.boxloss import eta_rows
+
+    for row in eta_rows(eta, pos, outflow):
+        table.add_row(*row)
 
 
 def _print_run(case: Path, summary) -> None:
@@ -210,7 +225,7 @@ def _print_run(case: Path, summary) -> None:
     for note in summary.notes:
         console.print(Text(f"note: {note}"))
     table.add_row("time", f"{summary.time:g} s ({summary.steps} control steps)")
-    table.add_row("eta (survey accomplishment)", f"{summary.eta:.4f}")
+    _add_eta_rows(table, summary.eta, summary.detected, summary.outflow)
     table.add_row("kappa (targets detected)", f"{summary.kappa:.4f}")
     table.add_row("probability detected / out", f"{summary.detected:.4f} / {summary.outflow:.4f}")
     if summary.flights:
@@ -314,10 +329,12 @@ def _print_report(cases: list[Path], rep) -> None:
         table = Table(title=f"report {cases[0]} ({s['name']}, {s['method']})", show_header=False)
         table.add_row("time", f"{s['time']:g} s of {s['duration']:g} s ({s['steps']} control steps"
                               f"{'' if s['finished'] else ', not finished'})")
-        table.add_row("eta (survey accomplishment)", f"{s['eta']:.4f}")
+        _add_eta_rows(table, s["eta"], s["detected"], s["outflow"])
         table.add_row("kappa (targets detected)", f"{s['kappa']:.4f} ({s['targets_detected']} of {s['targets']})")
         table.add_row("eta - kappa", f"{s['eta_minus_kappa']:+.4f}")
         table.add_row("probability detected / out", f"{s['detected']:.4f} / {s['outflow']:.4f}")
+        if s.get("box_loss_line"):
+            table.add_row("box too small for the drift", s["box_loss_line"])
         if "max_step_seconds" in s:
             table.add_row("time per step (median / max)", f"{1000 * s['median_step_seconds']:.2f} / "
                           f"{1000 * s['max_step_seconds']:.2f} ms (dt = {1000 * s['dt']:g} ms)")

@@ -7,11 +7,15 @@ For one case it writes into ``CASE/report/``:
   potential u of that time's m as a filled contour, coast and obstacles, flow arrows, the
   agents' trajectories of the current flight with their positions and headings, the targets
   (detected and not) and the base;
-- ``eta_kappa.png``: eta and kappa over time, with the detected probability and the outflow;
+- ``eta_kappa.png``: eta and kappa over time, with the detected probability and the outflow
+  (once m has left the box, the detected probability is POS, drawn beside eta as the crew's
+  figure: `search.boxloss`);
 - ``timing.png``: the computation time per control step, stacked by component, with dt;
 - ``m_<t>.vtu`` (m as cell data on the finite-volume cells) and ``u_<t>.vtu`` (u and the nodal
   m as point data on the FEM triangles), for ParaView (meshio);
-- ``report.json``: the numbers (final eta, kappa, detected, outflow, step times, ...);
+- ``report.json``: the numbers (final eta, kappa, detected, outflow, step times, ...; POS and the
+  share eta counts that left the box: pos, left_the_box, crew_figure, crew_line; the outflow at
+  the first take-off);
 - with ``animate``: ``search.gif`` (and ``search.mp4`` where ``ffmpeg`` is on PATH), the domain
   figure over every written time.
 

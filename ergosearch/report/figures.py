@@ -25,6 +25,7 @@ from matplotlib.ticker import FuncFormatter, MaxNLocator  # noqa: E402
 from ergosearch.domain.terms import COMPONENTS, DETECTED, LEFT, STRANDED, WATER  # noqa: E402
 from ergosearch.io.safewrite import atomic_write  # noqa: E402
 from ergosearch.products.exports import clock_text  # noqa: E402
+from ergosearch.search.boxloss import shows_pos  # noqa: E402
 
 if TYPE_CHECKING:
     from ergosearch.report.run import Frame, Run
@@ -274,10 +275,18 @@ def domain_figure(run: Run, frame: Frame, fig: Figure | None = None) -> Figure:
     at = clock(run, frame.time)
     ax.set_title(f"{run.settings['name']} ({run.method}): t = {_fmt_time(frame.time)}{f', {at}' if at else ''}"
                  f"{flight}\n"
-                 f"η = {frame.eta:.3f}, κ = {frame.kappa:.3f}", loc="left", parse_math=False)
+                 f"{_figures_line(frame.eta, frame.kappa, frame.pos, frame.outflow)}", loc="left", parse_math=False)
     if handles:
         fig.legend(handles=handles, loc="outside lower center", ncol=3, frameon=False)
     return fig
+
+
+def _figures_line(eta: float, kappa: float, pos: float, outflow: float) -> str:
+    """'η = 0.607, κ = 0.512'; once m has left the box (`search.boxloss.shows_pos`), POS first, as the
+    crew's figure, and on a line of its own (clear of the flow key) the share η counts that left."""
+    if not shows_pos(outflow):
+        return f"η = {eta:.3f}, κ = {kappa:.3f}"
+    return f"POS = {pos:.3f}, κ = {kappa:.3f}\nη = {eta:.3f} counts the {max(eta - pos, 0.0):.3f} that left the box"
 
 
 # -- time series -----------------------------------------------------------------------------------
@@ -300,16 +309,22 @@ def _ground_spans(run: Run) -> list[tuple[float, float]]:
 
 
 def eta_kappa_figure(run: Run) -> Figure:
-    """eta and kappa over time, with the detected probability and the outflow."""
+    """eta and kappa over time, with the detected probability and the outflow; once m has left the box
+    (`search.boxloss.shows_pos`), the detected probability is POS, drawn beside eta as the crew's figure."""
     m = run.metrics
     unit, div = _time_unit(float(m["time"][-1]))
     t = m["time"] / div
+    left = shows_pos(float(m["outflow"].max()))
     fig, ax = plt.subplots(figsize=(6.4, 4.0), layout="constrained")
     for a, b in _ground_spans(run):
         ax.axvspan(a / div, b / div, color="0.92", lw=0, zorder=0)
-    ax.plot(t, m["eta"], color="#1f77b4", lw=1.6, label="η: survey accomplishment (1 − ∫m)")
+    ax.plot(t, m["eta"], color="#1f77b4", lw=1.6, label="η: survey accomplishment (1 − ∫m)"
+            + (", counts what left the box" if left else ""))
     ax.step(t, m["kappa"], where="post", color="#d62728", lw=1.4, label="κ: targets detected")
-    ax.plot(t, m["detected"], color="#2ca02c", lw=1.1, ls="--", label="probability detected")
+    if left:
+        ax.plot(t, m["detected"], color="#2ca02c", lw=1.6, label="POS: probability found (the crew's figure)")
+    else:
+        ax.plot(t, m["detected"], color="#2ca02c", lw=1.1, ls="--", label="probability detected")
     if np.any(m["outflow"] > 1e-12):
         ax.plot(t, m["outflow"], color="#7f7f7f", lw=1.1, ls=":", label="probability out (open sea)")
     if "stranded" in m and np.any(m["stranded"] > 1e-12):
@@ -323,8 +338,11 @@ def eta_kappa_figure(run: Run) -> Figure:
     ax.set_ylabel("fraction of the targets / probability")
     ax.grid(alpha=0.3)
     ax.legend(loc="upper left", frameon=False)
-    ax.set_title(f"{run.settings['name']} ({run.method}): η = {m['eta'][-1]:.3f}, κ = {m['kappa'][-1]:.3f} "
-                 f"at t = {_fmt_time(float(m['time'][-1]))}", loc="left", parse_math=False)
+    last = _figures_line(float(m["eta"][-1]), float(m["kappa"][-1]), float(m["detected"][-1]),
+                         float(m["outflow"][-1]))
+    at = f"t = {_fmt_time(float(m['time'][-1]))}"
+    ax.set_title(f"{run.settings['name']} ({run.method}) at {at}:\n{last}" if left else
+                 f"{run.settings['name']} ({run.method}): {last} at {at}", loc="left", parse_math=False)
     return fig
 
 

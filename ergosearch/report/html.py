@@ -11,7 +11,9 @@ and no tiles (an optional tile layer is added only with `tiles=`, e.g. an OpenSt
   under its centre, so they sit exactly on the map;
 - each flight's track as flown up to the time shown (agent, flight, start and end in UTC), the
   base, the targets at the time shown (found, not found, out of the area or stranded, with the time and agent of each find);
-- eta and kappa over time, with the slider's time marked and their values at it.
+- eta and kappa over time, with the slider's time marked and their values at it; once m has left
+  the box (`search.boxloss.shows_pos`), POS beside them as the crew's figure, and at each time the
+  line that says what eta counts that left.
 
 `window.ergosearch` exposes the map, the layers by name, the frames and `setFrame(k)` (the page's
 own controls use it; the browser test drives it).
@@ -36,6 +38,7 @@ from ergosearch.domain.terms import DETECTED
 from ergosearch.io.safewrite import atomic_write, check_file
 from ergosearch.products.exports import COORD_DECIMALS, clock_text, geographic_case, trajectories
 from ergosearch.report.run import Run
+from ergosearch.search.boxloss import honest_line, shows_pos
 
 __all__ = ["write_html", "MAX_FRAMES", "ASSETS"]
 
@@ -158,9 +161,11 @@ def page_data(case_path: str | Path, max_frames: int = MAX_FRAMES, progress=None
     frames = []
     for k, (t, m, st) in enumerate(zip(times, fields, states)):
         say("images", k, len(times))
+        eta, pos, out = (run.metric_at(name, t) for name in ("eta", "detected", "outflow"))
         frames.append({"t": float(t), "clock": clock_text(float(t), c.epoch), "png": raster.png(m, vmax),
                        "mass": float(np.dot(m, c.mesh.cell_areas)), "targets": _targets(st, to_lonlat),
-                       "eta": run.metric_at("eta", t), "kappa": run.metric_at("kappa", t)})
+                       "eta": eta, "kappa": run.metric_at("kappa", t), "pos": pos, "outflow": out,
+                       "crew": honest_line(eta, pos, out)})
     land = shapely.difference(dom.outer, dom.water)
     base = run.base
     met = run.metrics
@@ -175,7 +180,8 @@ def page_data(case_path: str | Path, max_frames: int = MAX_FRAMES, progress=None
         "base": ([float(v[0]) for v in to_lonlat(np.array([base[0]]), np.array([base[1]]))] if base is not None
                  else None),
         "metrics": {"t": met["time"][::step].tolist(), "eta": met["eta"][::step].tolist(),
-                    "kappa": met["kappa"][::step].tolist()},
+                    "kappa": met["kappa"][::step].tolist(), "pos": met["detected"][::step].tolist()},
+        "pos_shown": shows_pos(float(met["outflow"].max())),  # POS drawn beside eta: m has left the box
     }
 
 
@@ -309,6 +315,7 @@ _PAGE_JS = r"""
   axis.setAttribute('d', `M${pad},${pad} V${H - pad} H${W - pad}`); axis.setAttribute('stroke', '#888');
   axis.setAttribute('fill', 'none'); svg.appendChild(axis);
   line(M.eta, '#1f77b4'); line(M.kappa, '#d62728');
+  if (DATA.pos_shown) line(M.pos, '#2ca02c').setAttribute('id', 'es-pos');
   function label(x, y, text, anchor) {
     const el = document.createElementNS('http://www.w3.org/2000/svg', 'text');
     el.setAttribute('x', x); el.setAttribute('y', y); el.setAttribute('font-size', '9');
@@ -322,6 +329,8 @@ _PAGE_JS = r"""
   document.getElementById('es-legend').innerHTML =
     '<span class="es-key" style="background:#1f77b4"></span>eta (survey accomplishment) ' +
     '<span class="es-key" style="background:#d62728"></span>kappa (targets found)<br>' +
+    (DATA.pos_shown ? '<span class="es-key" style="background:#2ca02c"></span>POS (the share of the probability ' +
+      'found: the crew\'s figure; eta counts what left the box as covered)<br>' : '') +
     'm: log scale, ' + DATA.decades + ' decades below ' + DATA.vmax.toPrecision(3) + ' m<sup>-2</sup> ' +
     '(yellow) to purple; land and less are clear<br>' +
     COLOUR.map((c, i) => '<span class="es-key" style="background:' + c + '"></span>' + STATUS[i]).join(' ');
@@ -337,8 +346,8 @@ _PAGE_JS = r"""
     drawFlights(fr.t);
     slider.value = String(k);
     document.getElementById('es-clock').textContent = 't = ' + fr.t + ' s' + (fr.clock ? ' (' + fr.clock + ')' : '');
-    document.getElementById('es-values').textContent = 'eta ' + fr.eta.toFixed(4) + ', kappa ' + fr.kappa.toFixed(4) +
-      ', probability in the area ' + fr.mass.toFixed(4);
+    document.getElementById('es-values').textContent = (fr.crew ? fr.crew + '; kappa ' + fr.kappa.toFixed(4) :
+      'eta ' + fr.eta.toFixed(4) + ', kappa ' + fr.kappa.toFixed(4)) + ', probability in the area ' + fr.mass.toFixed(4);
     marker.setAttribute('x1', X(fr.t)); marker.setAttribute('x2', X(fr.t));
     window.ergosearch.frame = k;
   }

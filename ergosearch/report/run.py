@@ -26,6 +26,7 @@ from ergosearch.domain.terms import COMPONENTS, CaseFileError
 from ergosearch.physics.flow import cell_velocity
 from ergosearch.physics.potential import Potential
 from ergosearch.search.assembly import make_potential
+from ergosearch.search.boxloss import honest_line, measured_line, measured_loss, shows_pos
 from ergosearch.search.runsetup import D_KEY, RunSetup, Steps
 
 __all__ = ["Run", "Frame", "Progress"]
@@ -52,6 +53,8 @@ class Frame:
     targets_status: np.ndarray | None  # (N,) 0 in the water, 1 detected, 2 left the domain, 3 stranded
     arrow_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # (K,2) m
     arrow_uv: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # (K,2) m/s
+    pos: float = float("nan")        # the probability detected (POS) at `time`
+    outflow: float = 0.0             # the share of the probability out through the open sea by `time`
 
 
 class Run:
@@ -238,9 +241,23 @@ class Run:
         fxy, fuv = self.flow_arrows(t)
         return Frame(time=t, m=m, u=u, eta=self.metric_at("eta", t), kappa=self.metric_at("kappa", t),
                      agent_xy=axy, agent_theta=ath, airborne=air, tracks=tracks, flight=flight,
-                     targets_xy=txy, targets_status=tst, arrow_xy=fxy, arrow_uv=fuv)
+                     targets_xy=txy, targets_status=tst, arrow_xy=fxy, arrow_uv=fuv,
+                     pos=self.metric_at("detected", t), outflow=self.metric_at("outflow", t))
 
     # -- numbers -------------------------------------------------------------------------------
+    def _crew_figure(self, last: dict) -> dict:
+        """POS beside eta (`search.boxloss`): the figure the crew should read ('POS' once more than
+        OUTFLOW_SHOWN has left the box, else 'eta'), the share eta counts that left, the line that
+        says so, and the share out through the open sea at the first take-off (None before it)."""
+        m = self.metrics
+        first = measured_loss(m) if "flying" in m else None
+        return {"pos": last["detected"], "left_the_box": max(last["eta"] - last["detected"], 0.0),
+                "crew_figure": "POS" if shows_pos(last["outflow"]) else "eta",
+                "crew_line": honest_line(last["eta"], last["detected"], last["outflow"]),
+                "outflow_at_first_takeoff": None if first is None else first[0],
+                "first_takeoff_time": None if first is None else first[1],
+                "box_loss_line": measured_line(m) if first is not None else None}
+
     def summary(self) -> dict:
         """The numbers of the run: the last metrics row, target counts, step times (s)."""
         m = self.metrics
@@ -259,6 +276,7 @@ class Run:
             "dt": self.dt, "steps": int(round(last["time"] / self.dt)),
             "written_times": self.times,
             "fvm_cells": int(self.case.mesh.n_cells),
+            **self._crew_figure(last),
         }
         tm = self.timing
         if tm is not None and len(tm.get("total", ())) > 0:
