@@ -89,8 +89,8 @@ SCHEMA: dict[str, Any] = {
         "object": Key("str", None, "Leeway object class (the Leeway table of Allen & Plourde 1999 / Allen 2005, as "
                       "OpenDrift tabulates it: PIW-1 person in the water, LIFE-RAFT-DB-10 life raft, ...; "
                       "`ergosearch leeway` lists them): the targets drift with the current plus their own leeway "
-                      "in the wind, m with the current plus the ensemble's mean leeway, and the coefficients' "
-                      "spread adds to D. null: the current alone (the paper).", nullable=True),
+                      "in the wind, and m as the ensemble's members (each with its own leeway; leeway.classes), "
+                      "whose spread grows as the ensemble's. null: the current alone (the paper).", nullable=True),
         "wind": Key("point", None, "A steady 10 m wind [east, north] (the velocity it blows toward; case frame x, y "
                     "for a rectangle domain).", "m/s", nullable=True),
         "wind_file": Key("str", None, "Instead of wind: a CF-netCDF file of the 10 m wind (eastward_wind / "
@@ -98,11 +98,17 @@ SCHEMA: dict[str, Any] = {
                          "copies it into constant/.", nullable=True),
         "jibe_probability": _num("Probability per hour that an object changes the side of the wind it drifts to.",
                                  0.04, "1/h", min=0, max=0.999),
+        "classes": Key("int", 3, "m holds the objects' spread as members: by crosswind slope (the two sides, with "
+                       "the jibes between them) and by this many classes of equal probability of the downwind and of "
+                       "the crosswind error (classes x classes per slope); what the classes do not hold is a D that "
+                       "grows as the spread does. 1: the slopes alone (D holds the rest, the mean of both axes). "
+                       "Members cost one transport each.", min=1, max=6),
     },
     "transport": {
         "D": _num("Diffusion of m (drift uncertainty). init writes it to constant/transportProperties as DT, which "
-                  "a run reads; `run --set transport.D=...` overrides it for that run (0: no compensation). "
-                  "null: from drift_error.", None, "m^2/s", min=0, nullable=True),
+                  "a run reads; `run --set transport.D=...` overrides it for that run. 0 (here or as DT): no compensation "
+                  "at all, the leeway's spread included (m moves with the mean drift alone, the paper's 'without "
+                  "compensation'). null: from drift_error.", None, "m^2/s", min=0, nullable=True),
         "drift_error": Key("any", None, "Used when D is null: {e: drift error per axis (m), t: after this time (s)}; "
                            "DT = e^2 / (2 t). Neither: D = 0.", nullable=True),
         "substeps": Key("int", None, "Transport substeps per control period, at least (more are taken where stability "

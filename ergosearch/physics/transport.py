@@ -280,6 +280,8 @@ class Transport:
             outs.append(np.bincount(self._entry_cell, np.maximum(e, 0.0), nc))
         budget = 1.0 - (NONORTH_BUDGET if self.nonorthogonal else 0.0)
         diff = self.D * self._csum
+        # a period's own D above the built one (`step(..., D=)`) adds at most csum_max D to the rates
+        self._csum_max, self._budget = float(self._csum.max(initial=0.0)), budget
         pairs = [(k, k + 1) for k in range(len(outs) - 1)] or [(0, 0)]
         self._rates = np.array([float(np.max(2 * np.maximum(outs[a], outs[b]) * self._inv_v + diff)) / budget
                                 for a, b in pairs])
@@ -293,14 +295,17 @@ class Transport:
             return 0
         return int(np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self._rates) - 1))
 
-    def max_stable_dt(self, t0: float, t1: float) -> float:
-        """The longest substep (s) that the stability bound allows for the fluxes over [t0, t1] s."""
+    def max_stable_dt(self, t0: float, t1: float, D: float | None = None) -> float:
+        """The longest substep (s) that the stability bound allows for the fluxes over [t0, t1] s
+        (with diffusion D m^2/s; None: the D this transport was built with)."""
         rate = float(self._rates[self._interval(t0): self._interval(t1) + 1].max())
+        if D is not None and D > self.D:
+            rate += (D - self.D) * self._csum_max / (WENO_COURANT if self.scheme == "weno5" else self._budget)
         return math.inf if rate == 0 else 1.0 / rate
 
-    def n_substeps(self, t: float, dt: float) -> int:
+    def n_substeps(self, t: float, dt: float, D: float | None = None) -> int:
         """Substeps for the control period [t, t + dt]: `substeps`, or more where stability needs them."""
-        rate = 1.0 / self.max_stable_dt(t, t + dt)
+        rate = 1.0 / self.max_stable_dt(t, t + dt, D)
         return max(self.substeps, math.ceil(_substeps_needed(dt, rate)) if rate > 0 else 1)
 
     def check_period(self, dt: float) -> None:
@@ -308,35 +313,38 @@ class Transport:
         anywhere in the flow's time span (checked before a run writes anything)."""
         _substeps_needed(dt, float(self._rates.max(initial=0.0)))
 
-    def step(self, m: np.ndarray, t: float, dt: float) -> tuple[np.ndarray, float]:
-        """Advance m (C,) 1/m^2 from t to t + dt (s). Returns (m_new, probability that flowed out)."""
+    def step(self, m: np.ndarray, t: float, dt: float, D: float | None = None) -> tuple[np.ndarray, float]:
+        """Advance m (C,) 1/m^2 from t to t + dt (s), with diffusion D m^2/s over this period (None:
+        the D this transport was built with). Returns (m_new, probability that flowed out)."""
         m = checked_field(m, self.n_cells, "m")
         if not (np.isfinite(t) and np.isfinite(dt) and dt >= 0):
             raise ValueError(f"time {t} s and control period {dt} s must be finite, with dt >= 0")
+        if D is not None and not (np.isfinite(D) and D >= 0):
+            raise ValueError(f"diffusion D must be finite and >= 0 m^2/s, got {D}")
         if dt == 0:
             self.last_substeps = 0
             return m.copy(), 0.0
-        n = self.n_substeps(t, dt)
+        n = self.n_substeps(t, dt, D)
         self.last_substeps = n
         with self.choice.timed(n):
-            return self._advance(m, t, dt / n, n)
+            return self._advance(m, t, dt / n, n, self.D if D is None else float(D))
 
-    def _advance(self, m: np.ndarray, t: float, h: float, n: int) -> tuple[np.ndarray, float]:
+    def _advance(self, m: np.ndarray, t: float, h: float, n: int, D: float) -> tuple[np.ndarray, float]:
         if self._weno is not None:
-            mm, outflow = self._weno.advance(m, float(t), h, n, self.times, self.D, self._tiny)
+            mm, outflow = self._weno.advance(m, float(t), h, n, self.times, D, self._tiny)
             return mm, outflow / self.thickness
         if self.kernel == "lattice":
             L = self._lat
             mm = self._lat_m
             mm[0, L["cell"]] = m
             outflow = lat_advance(mm, self._lat_g, self._lat_z, float(t), h, n, self.times, L["flux"], L["flags"], L["P"],
-                                  L["h"], L["dz"], L["inv_v"], L["oq"], L["obit"], L["oslot"], L["osign"], self.D,
+                                  L["h"], L["dz"], L["inv_v"], L["oq"], L["obit"], L["oslot"], L["osign"], D,
                                   self._tiny)
             return mm[0, L["cell"]], outflow / self.thickness
         nc = self.n_cells
         mm = self._m
         mm[0, :nc] = m
-        outflow = gen_advance(mm, self._phi, self._gu, float(t), h, n, self.times, self._flux, self._bflux, self.D,
+        outflow = gen_advance(mm, self._phi, self._gu, float(t), h, n, self.times, self._flux, self._bflux, D,
                               self._tiny, self._off, self._nb, self._bown, self._ga, self._r, self._ro, self._c, self._cb,
                               self._inv_v, self.nonorthogonal, self._sign, self._w, self._k, self._fct, self._q,
                               NONORTH_BUDGET)

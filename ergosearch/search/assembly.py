@@ -14,12 +14,13 @@ from ergosearch.case.rules import areas_in_metres
 from ergosearch.case.trajectory import ASHORE, IN_WATER, OUTSIDE
 from ergosearch.domain.terms import LEFT, STRANDED, WATER
 from ergosearch.physics.budget import MassBudget
+from ergosearch.physics.members import MemberField
 from ergosearch.physics.particles import ParticleField
 from ergosearch.physics.potential import Potential
 from ergosearch.physics.probability import GridField, ProbabilityField
 from ergosearch.physics.sampler import FlowSampler
 from ergosearch.physics.transport import Transport
-from ergosearch.search.runsetup import RunSetup
+from ergosearch.search.runsetup import RunSetup, Steps
 from ergosearch.search.targets import Targets
 
 PLACE_STATUS = np.zeros(3, dtype=np.int8)  # an OpenDrift particle's place at the start -> its target's status
@@ -41,7 +42,8 @@ def make_potential(case: Case, s) -> Potential:
 
 
 def make_field(case: Case, setup: RunSetup, sampler: FlowSampler) -> ProbabilityField:
-    """How the run holds m: particles (transport.scheme particles, dynamic), or cell values moved by
+    """How the run holds m: particles (transport.scheme particles, dynamic), the Leeway ensemble's
+    members (dynamic on cells, with a leeway and compensation), or cell values moved by
     the finite-volume transport (dynamic) or not moved (static), in the run's forcing (face fluxes
     m^3/s, already scaled by flow.scale; with a leeway not divergence-free) with the run's D."""
     mesh, s, f = case.mesh, setup.settings, setup.forcing
@@ -51,9 +53,26 @@ def make_field(case: Case, setup: RunSetup, sampler: FlowSampler) -> Probability
     if dynamic and tr["scheme"] == "particles":
         return ParticleField(mesh, sampler, setup.D, int(tr["particles_per_cell"]), open_sea=open_sea,
                              sensor=dict(setup.sensor))
+    if dynamic and f.members is not None:
+        mem = f.members
+        transports = [Transport(mesh, flux, f.times, setup.D, tr["substeps"], scheme=tr["scheme"], divergent=True)
+                      for flux in mem.flux]
+        return MemberField(mesh.cell_centres[:, :2], mesh.cell_areas, dict(setup.sensor), transports,
+                           mem.members.weights, mem.variance, mem.members.pairs, mem.members.rate,
+                           every=member_period(setup.steps), dt=setup.steps.dt, last=setup.steps.end)
     transport = (Transport(mesh, f.flux, f.times, setup.D, tr["substeps"], scheme=tr["scheme"],
                            divergent=f.obj is not None) if dynamic else None)
     return GridField(mesh.cell_centres[:, :2], mesh.cell_areas, dict(setup.sensor), transport)
+
+
+MEMBER_PERIOD = 30.0  # s: the members are moved every this long at most (`physics.members`)
+
+
+def member_period(steps: Steps) -> int:
+    """Every how many control periods the members are moved: the largest divisor of the steps
+    between written times that keeps the period within MEMBER_PERIOD (1 if dt is longer)."""
+    w = steps.write_every
+    return max([n for n in range(1, w + 1) if w % n == 0 and n * steps.dt <= MEMBER_PERIOD + 1e-9], default=1)
 
 
 def start_budget(case: Case, setup: RunSetup) -> MassBudget:

@@ -42,6 +42,7 @@ from ergosearch.case.output import read_csv
 from ergosearch.domain.geometry import Domain
 from ergosearch.domain.terms import LEFT, WATER, CaseFileError, SettingsError
 from ergosearch.physics.flow import cell_velocity
+from ergosearch.physics.leeway import leeway_diffusion
 from ergosearch.physics.sampler import FlowSampler
 from ergosearch.search.assembly import start_budget
 from ergosearch.search.mission import flights
@@ -128,6 +129,16 @@ def _sampler(case: Case, setup: RunSetup) -> tuple[FlowSampler, float]:
     return FlowSampler.from_cells(case.mesh, u, setup.forcing.times), float(np.hypot(u[..., 0], u[..., 1]).max())
 
 
+def _members_D(setup: RunSetup, horizon: float) -> float:
+    """With the Leeway members holding the spread: the isotropic D that gives the ensemble's variance
+    growth by the take-off (`leeway_diffusion` over the horizon, s), for the estimate's points, which
+    move with the mean drift; else 0 (the spread is in `diffusion.total` or there is none)."""
+    f = setup.forcing
+    if f.members is None:
+        return 0.0
+    return leeway_diffusion(f.obj, f.mean_wind, 0.0, horizon, f.members.members.rate)
+
+
 def box_loss_before_takeoff(case: Case, setup: RunSetup, n: int = N_POINTS, seed: int = SEED) -> BoxLoss:
     """The share of all the probability that has left the box through the open sea by the first
     take-off (see the module doc): m0's points moved from the targets' time to the take-off, plus,
@@ -143,7 +154,7 @@ def box_loss_before_takeoff(case: Case, setup: RunSetup, n: int = N_POINTS, seed
     if horizon <= 0:
         return BoxLoss(before, until)
     sampler, speed = _sampler(case, setup)
-    D = setup.diffusion.total
+    D = setup.diffusion.total + _members_D(setup, horizon)
     steps, dt = estimate_steps(horizon, float(np.sqrt(np.median(case.mesh.cell_areas))), speed, D, setup.steps.dt)
     rng = np.random.default_rng(seed)
     pts = Targets.from_density(case.mesh, case.m0, n, dom.water, rng, outer=dom.outer)

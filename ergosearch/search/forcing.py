@@ -2,10 +2,15 @@
 """What a run's targets and m drift with: the case's current, plus, with a Leeway object
 (leeway.object), the leeway in the wind (`physics.leeway`).
 
-- m moves with the current plus the ensemble-mean leeway, and D grows by the leeway's spread
-  (`leeway_diffusion`). The leeway's face fluxes are not projected: the wind pushes objects
-  against a coast, where m gathers (zero flux through walls, the flux form keeps the mass), while
-  a projection would take a uniform leeway in a closed basin away altogether.
+- m, on the cells (weno5, linear), is held as the Leeway ensemble's members
+  (`physics.leewaymembers`): each member moves with the current plus its own leeway, and its
+  residual spread grows as the ensemble's does (`MemberDrift.variance`). With the particles
+  scheme, or a static m, m moves with the current plus the ensemble-mean leeway and D grows by
+  one isotropic D fitted to the spread at the run's end (`leeway_diffusion`). Without
+  compensation (a run whose D is 0) m moves with the mean leeway alone, with no spread.
+  The leeway's face fluxes are not projected: the wind pushes objects against a coast, where m
+  gathers (zero flux through walls, the flux form keeps the mass), while a projection would take
+  a uniform leeway in a closed basin away altogether.
 - each target moves with the same field plus its own leeway minus the mean: its own coefficients
   (`LeewayEnsemble`) in the wind where it is.
 The snapshots are at the union of the current's and the wind's times, each linear in time between
@@ -41,11 +46,33 @@ from ergosearch.physics.leeway import (
     leeway_diffusion,
     mean_leeway,
 )
+from ergosearch.physics.leewaymembers import LeewayMembers, displacement_factor, error_velocity, leeway_members
 from ergosearch.physics.sampler import FlowSampler
 
-__all__ = ["Forcing", "forcing_of_run", "file_coefficients", "coefficients_born"]
+__all__ = ["Forcing", "MemberDrift", "forcing_of_run", "file_coefficients", "coefficients_born"]
 
 _TIME_TOL = 1e-6  # s
+
+
+@dataclass(frozen=True)
+class MemberDrift:
+    """m as the Leeway ensemble's members: `members` (weights, coefficients, residual variance,
+    jibe pairs), `flux` (K, S, F) m^3/s each member's face fluxes (current + its own leeway) at the
+    forcing's times, and A(t) (`displacement_factor`) on `grid` (G,) s as `A` (G, 2) m per cm/s."""
+
+    members: LeewayMembers
+    flux: np.ndarray
+    grid: np.ndarray
+    A: np.ndarray
+
+    def variance(self, k: int, t: float) -> float:
+        """Member k's residual variance per axis (m^2) at t s from the loss."""
+        a = np.array([np.interp(t, self.grid, self.A[:, 0]), np.interp(t, self.grid, self.A[:, 1])])
+        return float(self.members.variance(k, a))
+
+    def residual_D(self, t: float, dt: float) -> float:
+        """The largest member's residual D (m^2/s) over [t, t + dt] (the run's table and docs)."""
+        return max(max(0.0, self.variance(k, t + dt) - self.variance(k, t)) / (2 * dt) for k in range(len(self.members)))
 
 
 @dataclass
@@ -62,6 +89,7 @@ class Forcing:
     D: float = 0.0
     mean_wind: float = 0.0
     jibe_probability: float = 0.0
+    members: MemberDrift | None = None
 
     def ensemble(self, n: int, rng: np.random.Generator, coef: dict | None, picked: np.ndarray | None
                  ) -> LeewayEnsemble | None:
@@ -117,11 +145,30 @@ def _mean_speed(wind: np.ndarray, times: np.ndarray, areas: np.ndarray, t0: floa
     return float(np.sum(0.5 * (v[1:] + v[:-1]) * np.diff(at)) / (t1 - t0))
 
 
+def _members(case: Case, s: dict, obj: LeewayClass, cur: np.ndarray, wind_u: np.ndarray, union: np.ndarray,
+             t0: float, born: float, rate: float) -> MemberDrift:
+    """The Leeway members of a run: their weights at t0 (the share flipped by jibes since `born`),
+    their face fluxes and the displacement factor A(t) of their residual spread (area-mean wind)."""
+    flipped = 0.5 * -np.expm1(-2.0 * rate * (t0 - born))
+    members = leeway_members(obj, rate, int(s["leeway"]["classes"]), flipped)
+    mesh = case.mesh
+    flux = np.empty((len(members),) + cur.shape)
+    for k in range(len(members)):
+        lee = members.velocity(k, wind_u)  # (U, C, 2)
+        flux[k] = cur + np.stack([interpolate_to_faces(mesh, np.column_stack([u, np.zeros(len(u))])) for u in lee])
+    a = mesh.cell_areas / mesh.cell_areas.sum()
+    f = np.einsum("uci,c->ui", error_velocity(wind_u), a)
+    T = float(s["control"]["duration"]) + float(s["control"]["dt"])
+    grid = np.linspace(born, max(T, born), max(2, int(np.ceil((max(T, born) - born) / 30.0)) + 1))
+    return MemberDrift(members, flux, grid, displacement_factor(union, f, born, grid))
+
+
 def forcing_of_run(case: Case, s: dict, t0: float, born: float | None = None,
-                   domain: Domain | None = None) -> Forcing:
+                   domain: Domain | None = None, compensate: bool = True) -> Forcing:
     """The drift of a run with set-up s (its --set) whose targets start at t0 s from the loss.
     born: when the targets' coefficients were drawn, s from the loss (a drift model's objects carry
-    theirs from their seeding); None: at t0 (drawn by the run). domain: the run's (default: the set-up's)."""
+    theirs from their seeding); None: at t0 (drawn by the run). domain: the run's (default: the set-up's).
+    compensate: m holds the leeway's spread (members or D); False: m moves with the mean leeway alone."""
     flux, _ = case.fluxes()
     times = case.flow_times()
     scale = float(s["flow"]["scale"])
@@ -146,9 +193,11 @@ def forcing_of_run(case: Case, s: dict, t0: float, born: float | None = None,
     lee = mean_leeway(obj, wind_u, factor)  # (U, C, 2)
     faces = [interpolate_to_faces(mesh, np.column_stack([u, np.zeros(len(u))])) for u in lee]
     speed = _mean_speed(wind_u, union, mesh.cell_areas, t0, T)
-    D = leeway_diffusion(obj, speed, t0 - born, T - born, rate)
+    held = compensate and s["control"]["method"] == "dynamic" and s["transport"]["scheme"] != "particles"
+    D = leeway_diffusion(obj, speed, t0 - born, T - born, rate) if compensate and not held else 0.0
+    members = _members(case, s, obj, cur, wind_u, union, t0, born, rate) if held else None
     return Forcing(cur + np.stack(faces), union, obj, FlowSampler.from_cells(mesh, wind_u, union), factor, D, speed,
-                 float(lw["jibe_probability"]))
+                   float(lw["jibe_probability"]), members)
 
 
 def file_coefficients(case: Case, s: dict) -> dict | None:

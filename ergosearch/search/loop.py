@@ -30,6 +30,7 @@ from ergosearch.case.folder import Case
 from ergosearch.case.lock import CaseLock
 from ergosearch.case.output import CsvLog, TimeState, clear_after, write_start, write_targets, write_time
 from ergosearch.domain.terms import AGENTS, METRICS, TIMING, AgentRow, MetricsRow, TimingRow
+from ergosearch.physics.members import MemberField
 from ergosearch.physics.probability import GridField
 from ergosearch.physics.sampler import FlowSampler
 from ergosearch.search.assembly import make_field, start_budget
@@ -76,8 +77,10 @@ class Search:
         su = self.setup = RunSetup.build(case, s)
         sampler = FlowSampler(case.mesh, su.forcing.flux, su.forcing.times)
         field = make_field(case, su, sampler)
-        if isinstance(field, GridField) and field.transport is not None:
-            field.transport.check_period(su.steps.dt)  # a hopeless D or flow: refused before anything is written
+        if isinstance(field, MemberField):
+            field.check_period(su.steps.dt, su.steps.end)  # a hopeless D or flow: refused before anything is written
+        elif isinstance(field, GridField) and field.transport is not None:
+            field.transport.check_period(su.steps.dt)
         self.estimator = Estimator(field, su.seed)
         self.planner = planner or make_planner(case, su)
         self.avoid = Avoidance(su.domain.water, su.turn_radius, su.clearance, su.speed, su.steps.dt)

@@ -73,21 +73,35 @@ class Steps:
 @dataclass(frozen=True)
 class Diffusion:
     """The D a run transports m with (m^2/s) and where it comes from: the set-up's part (`setup`,
-    from `source`) and the Leeway coefficients' spread (`leeway`)."""
+    from `source`), the Leeway coefficients' spread as one D (`leeway`: particles or static m), or
+    as members (`members`: their description, and `residual` their largest residual D at the end,
+    which grows with time). D = 0 from the set-up turns all compensation off."""
 
     setup: float
     source: str
     leeway: float = 0.0
+    members: str = ""
+    residual: float = 0.0
 
     @property
     def total(self) -> float:
+        """The D every cell of m diffuses with at least (m^2/s; members add their own growing part)."""
         return self.setup + self.leeway
+
+    @property
+    def compensated(self) -> bool:
+        return self.setup > 0
 
     def describe(self) -> str:
         """One line: D and its parts, for the CLI and the report."""
         parts = f"{self.setup:g} m^2/s from {self.source}"
+        if not self.compensated:
+            return f"D = 0 m^2/s ({parts}: no compensation, the leeway's spread included)"
         if self.leeway:
             parts += f" + {self.leeway:.4g} m^2/s from the leeway's spread"
+        if self.members:
+            parts += (f"; the leeway's spread held by {self.members}, each with a residual D growing to "
+                      f"{self.residual:.4g} m^2/s by the end")
         return f"D = {self.total:g} m^2/s ({parts})"
 
 
@@ -137,15 +151,19 @@ class RunSetup:
         ag = s["agents"]
         coef = file_coefficients(case, s)
         t0 = case.targets_time
-        forcing = forcing_of_run(case, s, t0, born=coefficients_born(case, s, coef), domain=domain)
         d, source = run_diffusion(case, s)
+        forcing = forcing_of_run(case, s, t0, born=coefficients_born(case, s, coef), domain=domain, compensate=d > 0)
+        mem = forcing.members
+        steps = Steps.of(s)
+        diff = Diffusion(d, source, forcing.D, mem.members.describe() if mem else "",
+                         mem.residual_D(steps.end - steps.dt, steps.dt) if mem else 0.0)
         origin, note = target_origin(case, s, domain)
-        return cls(settings=MappingProxyType(s), steps=Steps.of(s), method=s["control"]["method"], domain=domain,
+        return cls(settings=MappingProxyType(s), steps=steps, method=s["control"]["method"], domain=domain,
                    base=mission_base(s, domain), n_agents=int(ag["count"]), speed=float(ag["speed"]),
                    turn_radius=float(ag["min_turn_radius"]), clearance=float(ag["clearance"]),
                    sensor=MappingProxyType(dict(ag["sensor"], speed=float(ag["speed"]))),
                    sigma=float(s["targets"]["sigma"]), seed=int(s["targets"]["seed"]), t0=t0, forcing=forcing,
-                   file_leeway=coef, diffusion=Diffusion(d, source, forcing.D), targets_from=origin,
+                   file_leeway=coef, diffusion=diff, targets_from=origin,
                    targets_note=note, inputs=case.inputs_digest(s))
 
     @property
@@ -243,11 +261,27 @@ def pinned_setup(s: Mapping, D: float, inputs: str) -> dict:
     return json.loads(json.dumps(flat, default=str))
 
 
+def _default_of(flat_key: str):
+    """The schema's default of a flat set-up key ("leeway.classes"), or a marker when it has none."""
+    node: Any = settings_mod.SCHEMA
+    for part in flat_key.split("."):
+        if not isinstance(node, Mapping) or part not in node:
+            return _NO_DEFAULT
+        node = node[part]
+    return getattr(node, "default", _NO_DEFAULT)
+
+
+_NO_DEFAULT = object()
+
+
 def pin_changes(started: dict, now: dict) -> list[str]:
-    """What differs between the set-up a run started with and the one it is resumed with."""
+    """What differs between the set-up a run started with and the one it is resumed with (a key
+    the start did not know, at its default now, is no change: a run started before the key existed)."""
     out = []
     for k in sorted(set(started) | set(now)):
         a, b = started.get(k, "(not set)"), now.get(k, "(not set)")
+        if k not in started and k in now and b == _default_of(k):
+            continue
         if a != b:
             out.append(f"{k}: started with {_short(a)}, now {_short(b)}")
     return out

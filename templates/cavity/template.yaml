@@ -21,6 +21,7 @@ leeway:                    # wind drift of the objects (Leeway model); off in th
   wind: null               # [east, north] m/s, or a CF-netCDF wind file:
   wind_file: null
   jibe_probability: 0.04   # per hour
+  classes: 3               # m as members: crosswind slopes x 3 x 3 classes of the downwind and crosswind errors
 transport:
   D: null                           # no drift uncertainty in scenario 1 (null: from drift_error, else 0)
   substeps: null                    # the scheme's own: weno5 as its Courant limit needs, linear 10 (the paper's dt/10)

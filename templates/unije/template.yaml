@@ -25,6 +25,7 @@ leeway:                    # wind drift of the objects (Leeway model); off in th
   wind: null               # [east, north] m/s, or a CF-netCDF wind file:
   wind_file: null
   jibe_probability: 0.04   # per hour
+  classes: 3               # m as members: crosswind slopes x 3 x 3 classes of the downwind and crosswind errors
 transport:
   drift_error: {e: 330.0, t: 10800.0}   # 330 m after 3 h: D = e^2 / (2 t) = 5.04 m^2/s
   D: null

@@ -182,21 +182,26 @@ def test_bad_input_exits_2_with_one_line(cases, tmp_path):
 
 def test_overlay_labels_tell_runs_apart_by_the_D_they_used(tmp_path):
     """The report's D is the one the run transported m with, as its state pinned it: the case's DT,
-    a --set D, and with a Leeway object the leeway's spread on top (the report once left that out)."""
+    a --set D, and with a Leeway object as particles the leeway's spread on top (the report once left
+    that out); on cells the leeway's members hold the spread and D stays the set-up's."""
     from ergosearch.report.figures import labels
     from ergosearch.report.run import Run
 
     sets = [*SMALL_CAVITY, "control.duration=2", "targets.count=20"]
     runs = {}
+    lw = ["leeway.object=PIW-1", "leeway.wind=[8, 0]"]
     for name, extra in (("U", ["transport.D=2e-5"]), ("U0", ["transport.D=0"]),
-                        ("W", ["transport.D=2e-5", "leeway.object=PIW-1", "leeway.wind=[8, 0]"])):
+                        ("W", ["transport.D=2e-5", *lw, "transport.scheme=particles"]),
+                        ("M", ["transport.D=2e-5", *lw])):
         c = Case(build_case("cavity", tmp_path / name, sets).path)
         search = Search(c, effective_settings(c, None, extra))
         search.run(restart=True)
         runs[name] = (Run(c.path), search.D, search.setup.diffusion.leeway)
     for name, (r, d, _) in runs.items():
         assert r.D == d, name  # the run's own D, read back from its state
-    assert runs["W"][2] > 0 and runs["W"][1] == runs["U"][1] + runs["W"][2]  # the leeway's spread is in it
+    # as particles, m holds the leeway's spread as one D on top; on cells, as members beside the set D
+    assert runs["W"][2] > 0 and runs["W"][1] == runs["U"][1] + runs["W"][2]
+    assert runs["M"][2] == 0 and runs["M"][1] == runs["U"][1]
     a, b = labels([runs["U"][0], runs["U0"][0]])
     assert a == f"U (dynamic, D = {runs['U'][1]:.3g} m²/s)" and b == "U0 (dynamic, D = 0 m²/s)"
     w = labels([runs["U"][0], runs["W"][0]])[1]

@@ -19,6 +19,7 @@ WIND = 10.0  # m/s toward the north (+y)
 # PIW-1: downwind slope 0.96 %, offset 0, std 12 cm/s; crosswind +-0.54 %, offset 0, std 9.4 cm/s;
 # jibe probability 0.04 per hour.
 A_D, S_D, A_C, S_C, P_JIBE = 0.96, 12.0, 0.54, 9.4, 0.04
+D_SET = 0.5  # m^2/s: the set-up's D (0 would turn all compensation off), the targets' Brownian error alike
 
 
 def expected_moments(t: float):
@@ -51,8 +52,8 @@ ARGS = ["domain.size=[40000, 40000]", "domain.obstacles=[]", "mesh.fvm_cell_size
         "radius: 0}]", "targets.count=20000", "agents.count=1", "agents.speed=20", "agents.min_turn_radius=200",
         "agents.clearance=50", "agents.start=[[20000, 1000, 90]]",
         "agents.sensor={kind: gaussian, mu: 0.8, sigma: 30, radius: 30}", "control.dt=60", f"control.duration={T}",
-        f"control.write_interval={T}", f"mission.delay={T}", "transport.D=0", "leeway.object=PIW-1",
-        f"leeway.wind=[0, {WIND}]"]
+        f"control.write_interval={T / 4}", f"mission.delay={T}", f"transport.D={D_SET}",
+        f"targets.sigma={math.sqrt(2 * D_SET * 60)}", "leeway.object=PIW-1", f"leeway.wind=[0, {WIND}]"]
 
 
 @pytest.fixture(scope="module")
@@ -72,13 +73,16 @@ def test_targets_drift_and_spread_as_the_leeway_equations_say(run):
     mean_down, var_down, var_cross = expected_moments(T)
     se = math.sqrt(var_down / 20000)  # standard error of the mean, about 16 m
     assert abs(d[1] - mean_down) < 4 * se and abs(d[0]) < 4 * se
-    assert grow[1] == pytest.approx(var_down, rel=0.05)   # downwind (y)
-    assert grow[0] == pytest.approx(var_cross, rel=0.05)  # crosswind (x)
+    assert grow[1] - 2 * D_SET * T == pytest.approx(var_down, rel=0.05)   # downwind (y)
+    assert grow[0] - 2 * D_SET * T == pytest.approx(var_cross, rel=0.05)  # crosswind (x)
 
 
-def test_m_drifts_with_the_mean_leeway_and_spreads_by_the_leeway_D(run):
-    """m moves with the ensemble's mean leeway and D = the coefficients' spread (isotropic: the mean of
-    the two axes' variance growth at the end); its mass stays 1 (nothing reaches the walls)."""
+@pytest.mark.parametrize("t", [T / 4, T / 2, 3 * T / 4, T])
+def test_m_drifts_and_spreads_on_each_axis_as_the_ensemble_at_every_time(run, t):
+    """m (the Leeway members: two crosswind slopes with jibes x 3 x 3 classes of the errors, a
+    residual D growing with time) moves with the ensemble's mean leeway and spreads downwind and
+    crosswind as the equations say at every written time, not only at the end (an isotropic D fitted
+    at T would be 2x too wide at T/4 in variance and wrong on each axis); its mass stays 1."""
     areas, xy = run.mesh.cell_areas, run.mesh.cell_centres[:, :2]
 
     def moments(m):
@@ -86,11 +90,20 @@ def test_m_drifts_with_the_mean_leeway_and_spreads_by_the_leeway_D(run):
         c = w @ xy
         return c, w @ (xy - c) ** 2, float(np.dot(m, areas))
 
-    (c0, v0, _), (c1, v1, mass) = moments(read_time(run.path, run.mesh, 0.0).m), moments(read_time(run.path, run.mesh, T).m)
-    mean_down, var_down, var_cross = expected_moments(T)
+    (c0, v0, _), (c1, v1, mass) = moments(read_time(run.path, run.mesh, 0.0).m), moments(read_time(run.path, run.mesh, t).m)
+    mean_down, var_down, var_cross = expected_moments(t)
     assert c1[1] - c0[1] == pytest.approx(mean_down, abs=20.0) and abs(c1[0] - c0[0]) < 1.0
-    assert (v1 - v0).mean() == pytest.approx(0.5 * (var_down + var_cross), rel=0.03)
+    assert v1[1] - v0[1] - 2 * D_SET * t == pytest.approx(var_down, rel=0.03)
+    assert v1[0] - v0[0] - 2 * D_SET * t == pytest.approx(var_cross, rel=0.03)
     assert mass == pytest.approx(1.0, abs=1e-12)
+
+
+def test_the_run_says_where_its_spread_comes_from(run):
+    search = Search(run, effective_settings(run, None, []))
+    assert "18 members" in search.setup.diffusion.describe() and search.setup.D == pytest.approx(D_SET)
+    off = Search(run, effective_settings(run, None, ["transport.D=0"]))
+    assert off.setup.forcing.members is None and off.setup.forcing.D == 0 and off.setup.D == 0
+    assert "no compensation" in off.setup.diffusion.describe()
 
 
 def test_a_constant_current_adds_to_the_leeway(tmp_path):
@@ -162,7 +175,7 @@ def test_a_wind_file_as_era5_writes_it(tmp_path):
     expect = fac.meridional_scale * np.array([east * math.cos(g) - north * math.sin(g),
                                               east * math.sin(g) + north * math.cos(g)])
     assert abs(w.real - expect[0]) < 2e-3 * 7 and abs(w.imag - expect[1]) < 2e-3 * 7
-    assert d.D > 0 and 0 < d.mean_wind < 8.0
+    assert d.members is not None and d.members.residual_D(3600.0, 60.0) > 0 and 0 < d.mean_wind < 8.0
     # a wind file without wind variables, and a leeway object without wind, are refused with their key
     bad = era5_wind(tmp_path / "bad.nc", 1.0, 1.0)
     import xarray as xr
@@ -248,11 +261,13 @@ def test_targets_take_an_opendrift_leeway_files_own_coefficients(tmp_path):
     assert d.min(axis=1).max() < 1e-6
     np.testing.assert_allclose(search.world.leeway.eps_d, eps_d[who], rtol=1e-6)
     np.testing.assert_allclose(search.world.leeway.cw_slope, slope[who], rtol=1e-6)
-    # the file's particles were seeded at the loss: D counts the spread's growth from then
-    from ergosearch.physics.leeway import jibe_rate, leeway_class, leeway_diffusion
-    W, T = 5.0, 10980.0
-    assert search.setup.forcing.D == pytest.approx(leeway_diffusion(leeway_class("PIW-1"), W, 10800.0, T, jibe_rate(0.04)),
-                                           rel=1e-3)
+    # the file's particles were seeded at the loss: the members' residual spread grows from then, as
+    # r |A(t)|^2 with A = g(W) t / 100 (wind 5 m/s: g = 0.75), r the error variance within a class
+    T, t0 = 10980.0, 10800.0
+    mem = search.setup.forcing.members
+    grow = mem.variance(0, T) - mem.variance(0, t0)
+    assert grow == pytest.approx(mem.members.residual[0] * (0.0075 ** 2) * (T ** 2 - t0 ** 2), rel=1e-3)
+    assert search.setup.forcing.D == 0  # no isotropic D fitted once beside the members
     with pytest.raises(SettingsError, match=r"downwind slope of 0.96 % \(median\), not all those of leeway.object "
                                             "LIFE-RAFT-DB-10"):
         Search(case, effective_settings(case, None, ["leeway.object=LIFE-RAFT-DB-10"]))

@@ -204,3 +204,15 @@ def test_end_products_lost_to_a_kill_are_written_by_the_resume(case):
     targets.unlink()
     summary = resume(case)
     assert summary.steps == 100 and targets.read_bytes() == reference
+
+
+def test_a_key_added_since_the_run_started_is_no_change_at_its_default():
+    """A run started before leeway.classes existed resumes when it is at its default now; another
+    value is a change, named."""
+    from ergosearch.search.runsetup import pin_changes
+
+    started = {"control.dt": 3.0}
+    assert pin_changes(started, {"control.dt": 3.0, "leeway.classes": 3}) == []
+    assert pin_changes(started, {"control.dt": 3.0, "leeway.classes": 2}) == [
+        "leeway.classes: started with (not set), now 2"]
+    assert pin_changes({"control.dt": 3.0, "leeway.classes": 3}, {"control.dt": 3.0}) != []

@@ -3,10 +3,13 @@
 templates at a small size (cavity with m on the grid, static and as particles; Unije with two
 flights and the return to base) and a Unije run with a PIW-1 leeway in a 7.2 m/s wind.
 
-`python tests/data/golden/cases.py` runs them and writes their metrics.csv, agents.csv and
-targets.csv beside this file; the tables held here were made so on commit de16012 (the main
-before the search was parted by role), and the test checks that today's code writes them
-byte for byte."""
+`python tests/data/golden/cases.py [ROOT [NAME ...]]` runs them (or those named) and writes their
+metrics.csv, agents.csv and targets.csv beside this file. The tables of the four runs without a
+leeway were made so on commit de16012 (the main before the search was parted by role) and have not
+changed since: m held as members (issue "An honest eta in the wind") leaves a run without a leeway
+one field, byte for byte. The leeway run's tables were made again when m became the Leeway
+ensemble's members (its m, and so its flights, changed by design); the test checks that today's
+code writes all of them byte for byte."""
 
 from __future__ import annotations
 
@@ -45,11 +48,11 @@ def run_case(name: str, root: Path) -> Path:
     return path / "postProcessing"
 
 
-def main(root: str) -> None:
+def main(root: str, names: list[str] | None = None) -> None:
     from ergosearch.runtime import configure
 
     configure()
-    for name in CASES:
+    for name in names or list(CASES):
         post = run_case(name, Path(root))
         out = HERE / name
         out.mkdir(exist_ok=True)
@@ -59,4 +62,4 @@ def main(root: str) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1] if len(sys.argv) > 1 else "/tmp/ergosearch-golden")
+    main(sys.argv[1] if len(sys.argv) > 1 else "/tmp/ergosearch-golden", sys.argv[2:])
