@@ -9,17 +9,22 @@ apart.
   member): each m_k <- m_k exp(-Gamma dt), so that m takes the sink it would take alone;
 - transport: each member by its own `Transport` (its fluxes: the current plus its own leeway)
   with its own D over the period, D_k = (V_k(t + dt) - V_k(t)) / (2 dt) + the set-up's D, V_k the
-  variance that member's diffusion must give at each time;
+  variance that member's diffusion must give at each time. On a weno5 lattice the advection (at its
+  Courant limit) and the diffusion (explicit Euler substeps of a two-point stencil, some ten times
+  cheaper than a weno5 substep) are split over the period (Lie splitting: exact where the flow is
+  uniform, as advection and diffusion then commute): a growing D then costs diffusion substeps,
+  not weno5 substeps;
 - exchange: pairs (i, j) at a rate X (1/s; the jibes of the Leeway model): over a period the two
   keep their sum and their difference decays by exp(-2 X dt), the exact solution of the
   exchange (applied after the transport: splitting error O(X dt) ~ 1e-5 at the templates' dt).
 - the transport period: the members are moved every `every` control periods, over the time since
   they were last moved (sensed every period meanwhile). A member's transport costs one kernel
   substep at least, however short the period; at the Unije template's 3 s a substep moves m by
-  some 3 % of a cell, so that 10 periods (30 s, a third of a cell at 0.4 m/s) take as many
-  substeps as stability needs instead of ten times more. Meanwhile m lags the flow by at most
-  every x dt (some 15 m at 0.5 m/s against a 160 m camera footprint). `every` divides the
-  steps between written times, so a written m is moved up to its time.
+  some 3 % of a cell, so that 20 periods (60 s, three quarters of a cell at 0.5 m/s, within the
+  weno5 Courant limit) take as many substeps as stability needs instead of twenty times more.
+  Meanwhile m lags the flow by at most every x dt (some 10 m at the template's 0.15-0.2 m/s,
+  30 m at 0.5 m/s, against a 160 m x 90 m camera footprint). `every` divides the steps between
+  written times, so a written m is moved up to its time.
 
 The sum of the members is m for the potential, the report, eta and POS; the budget is kept per
 member (detected, outflow) and in total (`Estimator`). Units: m, s; m in 1/m^2.
@@ -44,15 +49,19 @@ class MemberField:
 
     def __init__(self, cell_xy: np.ndarray, cell_areas: np.ndarray, sensor: dict, transports: Sequence[Transport],
                  weights: np.ndarray, variance: Callable[[int, float], float], pairs: Sequence[tuple[int, int]] = (),
-                 rate: float = 0.0, every: int = 1, dt: float = 1.0, last: float = np.inf):
+                 rate: float = 0.0, every: int = 1, dt: float = 1.0, last: float = np.inf, D: float = 0.0):
         self.areas = cell_areas
         self.sensing = Sensing(cell_xy, sensor)
         self.transports = list(transports)
+        for tr in self.transports[1:]:  # one set of geometry and scratch arrays for all (moved in turn)
+            if tr.splits and self.transports[0].splits:
+                tr._weno.share(self.transports[0]._weno)
         self.weights = np.asarray(weights, dtype=float)
         if len(self.weights) != len(self.transports) or not np.isclose(self.weights.sum(), 1.0, atol=1e-9):
             raise ValueError(f"{len(self.transports)} members need {len(self.transports)} weights summing to 1, got "
                              f"{self.weights}")
         self.variance = variance
+        self.D = float(D)  # the set-up's D, m^2/s, on every member (the transports are built without it)
         self.pairs = [(int(i), int(j)) for i, j in pairs]
         self.rate = float(rate)
         self.members = np.zeros((len(self.weights), len(cell_areas)))
@@ -74,7 +83,7 @@ class MemberField:
         span = dt * self.every
         for k, tr in enumerate(self.transports):
             tr.check_period(span)
-            tr.n_substeps(max(0.0, end - span), span, tr.D + self.diffusion(k, max(0.0, end - span), span))
+            tr.n_substeps(max(0.0, end - span), span, self.D + self.diffusion(k, max(0.0, end - span), span))
 
     def start(self, m0: np.ndarray) -> None:
         self.since = None
@@ -122,7 +131,14 @@ class MemberField:
         self.since = end
         out = 0.0
         for k, tr in enumerate(self.transports):
-            self.members[k], o = tr.step(self.members[k], t, dt, D=tr.D + self.diffusion(k, t, dt))
+            D = self.D + self.diffusion(k, t, dt)
+            if tr.splits:  # advection at its own Courant limit, then the diffusion in its cheap substeps
+                mk, o = tr.step(self.members[k], t, dt)
+                mk, o2 = tr.diffuse(mk, t, dt, D)
+                o += o2
+            else:
+                mk, o = tr.step(self.members[k], t, dt, D=D)
+            self.members[k] = mk
             self.outflow[k] += o
             out += o
         if self.pairs and self.rate > 0:

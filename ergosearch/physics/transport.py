@@ -329,6 +329,25 @@ class Transport:
         with self.choice.timed(n):
             return self._advance(m, t, dt / n, n, self.D if D is None else float(D))
 
+    @property
+    def splits(self) -> bool:
+        """Whether `diffuse` can take the diffusion apart from the advection (the weno5 lattice)."""
+        return self._weno is not None
+
+    def diffuse(self, m: np.ndarray, t: float, dt: float, D: float) -> tuple[np.ndarray, float]:
+        """The diffusion alone over [t, t + dt] s with D m^2/s (weno5 lattices: `splits`), in explicit
+        Euler substeps within the positivity bound dt D sum(c) / V <= CFL_LIMIT; returns (m_new, the
+        probability that diffused out through the open sea where the flow enters)."""
+        if not self.splits:
+            raise ValueError("the diffusion alone needs the weno5 lattice kernel")
+        if not (np.isfinite(D) and D >= 0):
+            raise ValueError(f"diffusion D must be finite and >= 0 m^2/s, got {D}")
+        if D == 0 or dt <= 0:
+            return np.asarray(m, dtype=float).copy(), 0.0
+        n = max(1, math.ceil(_substeps_needed(dt, D * self._csum_max)))
+        mm, out = self._weno.diffuse(np.asarray(m, dtype=float), float(t), dt / n, n, self.times, float(D), self._tiny)
+        return mm, out / self.thickness
+
     def _advance(self, m: np.ndarray, t: float, h: float, n: int, D: float) -> tuple[np.ndarray, float]:
         if self._weno is not None:
             mm, outflow = self._weno.advance(m, float(t), h, n, self.times, D, self._tiny)

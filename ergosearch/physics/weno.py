@@ -101,6 +101,27 @@ class WenoLattice:
                        _FLUSH * scale, tiny)
         return g[0, self.cells].copy(), out
 
+    def diffuse(self, m: np.ndarray, t: float, ht: float, nsub: int, times: np.ndarray, D: float,
+                tiny: float) -> tuple[np.ndarray, float]:
+        """m (C,) after nsub explicit Euler substeps of ht s of the diffusion alone (the same two-point
+        fluxes and open-sea rule as `advance`: m diffuses out where the flow enters, at the flow's
+        time t), and the outflow (sum of ht G on the open faces: probability times the thickness).
+        Positive and conservative while ht D sum(c) / V <= 1 (each substep a convex combination)."""
+        g = self.grid
+        g[0, self.cells] = m
+        out = _diffuse(g[0], self.G, t, ht, nsub, times, self.flux, self.flags, self.water, self.inv_v, self.R,
+                       self.open_cell, self.open_row, self.open_slot, self.open_sign, D * self.dz, tiny)
+        return g[0, self.cells].copy(), out
+
+    def share(self, other: WenoLattice) -> None:
+        """Take `other`'s geometry and scratch arrays (the same mesh; only the fluxes differ): members
+        moved one after the other then read one set of them, which stays in the cache."""
+        if other.size != self.size or not np.array_equal(other.cells, self.cells):
+            raise ValueError("a weno5 lattice can share the arrays of one on the same mesh only")
+        for name in ("cells", "flags", "water", "inv_v", "open_cell", "open_row", "open_slot", "open_sign",
+                     "ghost_dst", "ghost_src", "diff", "G", "theta", "grid"):
+            setattr(self, name, getattr(other, name))
+
     def nbytes(self) -> int:
         arrays = [v for v in vars(self).values() if isinstance(v, np.ndarray)]
         arrays += [a for lst in (self.ghost_dst, self.ghost_src) for a in lst]
@@ -292,4 +313,49 @@ def _advance(g, diff, G, theta, t, ht, nsub, times, flux, fl, water, inv_v, R, d
                 _update(m, src, dst, GX, GY, theta, ht, inv_v, water, R, c0, c1, tiny, lo, hi)
             else:
                 _update_unlimited(m, src, dst, GX, GY, ht, inv_v, water, R, c0, c1, tiny, lo, hi)
+    return outflow
+
+
+@njit(cache=True, parallel=True)
+def _diffusion_faces(m, GX, GY, fl, dd, R, lo, hi):
+    """G = -D dz (m_right - m_left) on the internal faces after each cell (0 where there is none)."""
+    for q in prange(lo, hi):
+        GX[q] = -dd * (m[q + 1] - m[q]) if (fl[q] & 1) != 0 else 0.0
+        GY[q] = -dd * (m[q + R] - m[q]) if (fl[q] & 4) != 0 else 0.0
+
+
+@njit(cache=True)
+def _open_diffusion(m, G, oc, orow, oslot, osign, f0, f1, a, dd):
+    """G on the open faces for the diffusion alone: 2 D dz m_P out where the flow enters, 0 where it
+    leaves (there the advection carries F m_P out and the boundary value is m_P: no gradient)."""
+    b = 1.0 - a
+    out = 0.0
+    for j in range(len(oc)):
+        r, p = orow[j], oslot[j]
+        F = osign[j] * (b * f0[r, p] + a * f1[r, p])
+        g = 2.0 * dd * m[oc[j]] if F < 0.0 else 0.0
+        G[r, p] = osign[j] * g
+        out += g
+    return out
+
+
+@njit(cache=True, parallel=True)
+def _diffusion_update(m, GX, GY, ht, inv_v, water, R, tiny, lo, hi, new):
+    for q in prange(lo, hi):
+        v = m[q] - ht * ((GX[q] - GX[q - 1]) + (GY[q] - GY[q - R])) * inv_v[q]
+        new[q] = v if (v >= tiny) & (water[q] != 0) else 0.0
+
+
+@njit(cache=True)
+def _diffuse(m, G, t, ht, nsub, times, flux, fl, water, inv_v, R, oc, orow, oslot, osign, dd, tiny):
+    GX, GY = G[0], G[1]
+    lo, hi = 3 * R, len(m) - 3 * R
+    new = np.zeros_like(m)
+    outflow = 0.0
+    for i in range(nsub):
+        k0, k1, a = weights_at(times, t + (i + 0.5) * ht)
+        _diffusion_faces(m, GX, GY, fl, dd, R, lo - R, hi)
+        outflow += ht * _open_diffusion(m, G, oc, orow, oslot, osign, flux[k0], flux[k1], a, dd)
+        _diffusion_update(m, GX, GY, ht, inv_v, water, R, tiny, lo, hi, new)
+        m[lo:hi] = new[lo:hi]
     return outflow

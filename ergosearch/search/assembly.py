@@ -55,17 +55,18 @@ def make_field(case: Case, setup: RunSetup, sampler: FlowSampler) -> Probability
                              sensor=dict(setup.sensor))
     if dynamic and f.members is not None:
         mem = f.members
-        transports = [Transport(mesh, flux, f.times, setup.D, tr["substeps"], scheme=tr["scheme"], divergent=True)
+        # built without D: the members diffuse with the set-up's D plus their own, apart (`MemberField`)
+        transports = [Transport(mesh, flux, f.times, 0.0, tr["substeps"], scheme=tr["scheme"], divergent=True)
                       for flux in mem.flux]
         return MemberField(mesh.cell_centres[:, :2], mesh.cell_areas, dict(setup.sensor), transports,
                            mem.members.weights, mem.variance, mem.members.pairs, mem.members.rate,
-                           every=member_period(setup.steps), dt=setup.steps.dt, last=setup.steps.end)
+                           every=member_period(setup.steps), dt=setup.steps.dt, last=setup.steps.end, D=setup.D)
     transport = (Transport(mesh, f.flux, f.times, setup.D, tr["substeps"], scheme=tr["scheme"],
                            divergent=f.obj is not None) if dynamic else None)
     return GridField(mesh.cell_centres[:, :2], mesh.cell_areas, dict(setup.sensor), transport)
 
 
-MEMBER_PERIOD = 30.0  # s: the members are moved every this long at most (`physics.members`)
+MEMBER_PERIOD = 60.0  # s: the members are moved every this long at most (`physics.members`)
 
 
 def member_period(steps: Steps) -> int:

@@ -184,3 +184,30 @@ def test_members_moved_every_ten_periods_follow_those_moved_every_period_and_res
         c.advance(3.0 * k, 3.0)
         d.advance(3.0 * k, 3.0)
     np.testing.assert_array_equal(c.members, d.members)
+
+
+def test_the_diffusion_alone_keeps_the_budget_and_m_positive_at_the_open_sea():
+    """The split diffusion on an open box with a uniform current: what leaves is what diffused out
+    where the flow enters (the mass before = after + outflow, to round-off), m stays >= 0, and an
+    advection step with it matches the combined weno5 step with the same D (L1 < 2 %)."""
+    box = shapely.box(0, 0, 2000, 2000)
+    dom = Domain(water=box, outer=box, outer_patch="openSea", outer_is_wall=False, solids=(), crs=None)
+    mesh = structured_mesh(dom, 50.0)
+    xy = mesh.cell_centres[:, :2]
+    m0 = np.exp(-((xy - [150.0, 1000.0]) ** 2).sum(axis=1) / (2 * 120.0 ** 2))
+    m0 /= np.dot(m0, mesh.cell_areas)
+    flux = uniform_flux(mesh, (0.05, 0.0))
+    split = Transport(mesh, flux, None, 0.0, scheme="weno5")
+    whole = Transport(mesh, flux, None, 20.0, scheme="weno5")
+    a, b = m0.copy(), m0.copy()
+    out_a = out_b = 0.0
+    for k in range(40):
+        a, o = split.step(a, 30.0 * k, 30.0)
+        a, o2 = split.diffuse(a, 30.0 * k, 30.0, 20.0)
+        out_a += o + o2
+        b, o = whole.step(b, 30.0 * k, 30.0)
+        out_b += o
+    assert out_a > 0.01 and a.min() >= 0
+    assert np.dot(a, mesh.cell_areas) + out_a == pytest.approx(1.0, abs=1e-12)
+    assert np.dot(np.abs(a - b), mesh.cell_areas) < 0.02
+    assert out_a == pytest.approx(out_b, rel=0.05)
