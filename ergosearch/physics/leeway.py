@@ -23,7 +23,8 @@ For the probability density m, which is the ensemble of all such objects, `Leewa
 ensemble's mean leeway (it moves m, added to the current) and the variance of its displacement,
 which grows with time: from the spread of eps_d, eps_c, and the two sides, whose slope part is a
 telegraph process under jibing. `leeway_diffusion` turns the variance growth over the run into
-the D that adds to transport.D (exact at the run's end for a steady wind; see its doc).
+the D that adds to transport.D (exact at the run's end for a steady wind; see its doc) where m is
+one field (particles, static m); on cells m is the ensemble's members (`physics.leewaymembers`).
 """
 
 from __future__ import annotations

@@ -13,17 +13,21 @@ vector). The members:
 - by side o and slope sign (+: the side's own slope, -: flipped), with the jibe exchange between
   the two signs of a side at the rate k (exact: the two-state master equation of the telegraph
   process). Members that drift alike are one (PIW-1: right and flipped left are the same);
-- by quadrature nodes of the anisotropic part of the errors: v_d and s_o^2 differ, so the
-  excess |v_d - s_o^2| along its axis is held by Gauss-Hermite nodes (`nodes` of them; their
-  velocity offset is the node's error on the downwind or crosswind axis);
-- what is left, min(v_d, s_o^2) (cm/s)^2 on both axes, is a Gaussian displacement of variance
+- by classes of the errors: `classes` x `classes` classes of equal probability of the downwind
+  error (the truncated normal) and of the crosswind error, each member with its class's centre,
+  the centres spread so that the members hold each axis's variance less an isotropic residual r
+  (the mean variance within a class);
+- what is left, r (cm/s)^2 on both axes, is a Gaussian displacement of variance
   V(t) = r |A(t)|^2 / 10^4 per axis: the diffusion with D(t) = V'(t) / 2 gives m exactly that,
-  at every time (not only at the run's end).
+  at every time (not only at the run's end). A D holds the spread within a class only: a
+  diffusion refills an area the aircraft have swept from the unswept around it, where objects
+  on their own straight courses do not come back, so the less of the spread is in D, the more
+  honest POS is (bench/wind.py).
 
-With one node (`nodes` = 1) the members hold only the sides and D holds the mean of both axes.
+With one class (`classes` = 1) the members hold only the slopes and D holds the mean of both axes.
 In a steady, uniform wind over open water the members' mean and covariance equal the ensemble's
-at every time (with two nodes or more); a varying wind is followed through A(t) (the area-mean
-wind); a current varying in space is followed by each member's own flow.
+at every time; a varying wind is followed through A(t) (the area-mean wind); a current varying in
+space is followed by each member's own flow.
 """
 
 from __future__ import annotations
@@ -43,7 +47,8 @@ __all__ = ["LeewayMembers", "leeway_members", "error_velocity", "displacement_fa
 class LeewayMembers:
     """The members of a Leeway class: weights (K,) at the start, their coefficients as a
     `LeewayEnsemble` of K objects (velocity(k, wind) is member k's leeway), the residual error
-    variance r (K,) (cm/s)^2 that D holds, and the jibe exchange pairs (i, j) at `rate` 1/s."""
+    variance r (K,) (cm/s)^2 that D holds, the jibe exchange pairs (i, j) at `rate` 1/s, and the
+    classes per axis (`nodes`)."""
 
     weights: np.ndarray
     coefficients: LeewayEnsemble

@@ -161,7 +161,7 @@ class MemberField:
         got = np.asarray(arrays.get("members", np.zeros((0, 0))), dtype=float)
         if got.shape != (K, C):
             raise ValueError(f"the state holds m as {got.shape[0] if got.ndim == 2 else 0} members, this run has {K} "
-                             "(leeway.object, leeway.nodes or the compensation differ from the run's start)")
+                             "(leeway.object, leeway.classes or the compensation differ from the run's start)")
         self.members = got.copy()
         self.detected = np.array(arrays["member_detected"], dtype=float)
         self.outflow = np.array(arrays["member_outflow"], dtype=float)
