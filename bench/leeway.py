@@ -106,7 +106,7 @@ def member_cost(classes: int, cycles: int = 30) -> dict:
     """The control step on the Unije template (60k cells, weno5, 5 UAVs, 1000 targets) with the PIW-1
     members of `classes` classes in a 7.2 m/s wind, flying from the start (mission.delay=0) and at the
     first take-off of the template (3 h: the members' D has grown): the mean over whole transport
-    periods (the members move every 10th step, so the median step would leave their transport out),
+    periods (the members move every 20th step, so the median step would leave their transport out),
     seconds of the whole step and of the transport, and the transport per member and period."""
     out = {"classes": classes}
     for name, start in (("from_loss", 0.0), ("at_3h", 10800.0)):

@@ -7,6 +7,11 @@ import shutil
 import subprocess
 from pathlib import Path
 
+# OpenBLAS picks its kernels by the processor unless told: another kernel sums a dot product in
+# another order, and the golden tables (tests/data/golden, made with this one) differ in last digits.
+# Set before numpy is first imported, here and in the CLI processes the tests start.
+os.environ.setdefault("OPENBLAS_CORETYPE", "Haswell")
+
 import pytest
 
 from ergosearch.runtime import configure

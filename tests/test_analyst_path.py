@@ -37,7 +37,7 @@ def test_currents_drift_file_and_coastline_to_plans_and_a_map(tmp_path):
     r = CliRunner().invoke(app, ["run", str(case)])
     assert r.exit_code == 0, r.output
     said = " ".join(r.output.split())  # the console wraps long lines
-    assert "leeway PIW-1" in said and "from the leeway's spread" in said
+    assert "leeway PIW-1" in said and "the leeway's spread held by 18 members" in said
     r = CliRunner().invoke(app, ["report", str(case), "--html"])
     assert r.exit_code == 0, r.output
     post = case / "postProcessing"

@@ -56,6 +56,11 @@ def _env() -> dict[str, str]:  # what es() gives the CLI
     return {"COLUMNS": "200", "PATH": os.environ.get("PATH", "/usr/bin:/bin"), "HOME": os.environ.get("HOME", "/root")}
 
 
+def _default_sigint() -> None:
+    """In the child before it runs: SIGINT's default disposition (Python then turns it into KeyboardInterrupt)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _cli(*args) -> list[str]:
     return [sys.executable, "-m", "ergosearch.cli", *map(str, args)]
 
@@ -158,7 +163,9 @@ def interrupt(case: Path, sig: int, moment: tuple[str, float, float], ref: Ref, 
     log = case.parent / f"interrupted-{time.monotonic_ns()}.log"
     t0 = time.perf_counter()
     with log.open("w") as f:
-        proc = subprocess.Popen(_cli("run", case, *extra), env=_env(), stdout=f, stderr=subprocess.STDOUT)
+        # SIGINT as a terminal gives it: a shell's background job (CI's) starts its children with it ignored
+        proc = subprocess.Popen(_cli("run", case, *extra), env=_env(), stdout=f, stderr=subprocess.STDOUT,
+                                preexec_fn=_default_sigint)
         try:
             if kind == "setup":
                 while proc.poll() is None and time.perf_counter() - t0 < v * ref.loop_start and rows(metrics) < 1:

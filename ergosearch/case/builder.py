@@ -83,7 +83,13 @@ def build_case(template: str, dest: str | Path, overrides: list[str] = (), force
     then rename it into place (an existing `dest` is replaced only with `force`, and only if it is a
     case ergosearch wrote, holding nothing else: `check_replaceable`)."""
     dest = Path(dest)
-    check_replaceable(dest, force)
+    try:
+        check_replaceable(dest, force)
+    except CaseFileError:
+        if force and dest.is_dir() and not dest.is_symlink() and is_our_case(dest):
+            with CaseLock(dest, "init --force"):  # a run writing into it says so first: its temporaries are not foreign
+                pass
+        raise
     tdir = template_dir(template)
     raw = settings_mod.apply_overrides(template_settings(template), list(overrides))
     s = settings_mod.validate(raw, f"{template} template with --set")

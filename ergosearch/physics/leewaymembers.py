@@ -18,7 +18,7 @@ vector). The members:
   the centres spread so that the members hold each axis's variance less an isotropic residual r
   (the mean variance within a class);
 - what is left, r (cm/s)^2 on both axes, is a Gaussian displacement of variance
-  V(t) = r |A(t)|^2 / 10^4 per axis: the diffusion with D(t) = V'(t) / 2 gives m exactly that,
+  V(t) = r |A(t)|^2 per axis (A in m per cm/s): the diffusion with D(t) = V'(t) / 2 gives m exactly that,
   at every time (not only at the run's end). A D holds the spread within a class only: a
   diffusion refills an area the aircraft have swept from the unswept around it, where objects
   on their own straight courses do not come back, so the less of the spread is in D, the more
@@ -68,9 +68,9 @@ class LeewayMembers:
         return v.reshape(wind.shape)
 
     def describe(self) -> str:
-        slopes = len({lab.split(" ")[0] for lab in self.labels})
-        return (f"{len(self)} members ({slopes} crosswind slopes x {self.nodes} x {self.nodes} classes of the "
-                "downwind and crosswind errors)")
+        slopes = len(set(np.round(self.coefficients.cw_slope, 9)))
+        return (f"{len(self)} member{'s' if len(self) != 1 else ''} ({slopes} crosswind slope{'s' if slopes != 1 else ''}"
+                f" x up to {self.nodes} x {self.nodes} classes of the downwind and crosswind errors)")
 
     def variance(self, k: int, A: np.ndarray) -> np.ndarray:
         """The residual variance per axis (m^2) of member k where the errors have moved by A (..., 2)

@@ -16,15 +16,16 @@ apart.
   not weno5 substeps;
 - exchange: pairs (i, j) at a rate X (1/s; the jibes of the Leeway model): over a period the two
   keep their sum and their difference decays by exp(-2 X dt), the exact solution of the
-  exchange (applied after the transport: splitting error O(X dt) ~ 1e-5 at the templates' dt).
+  exchange (applied after the transport: splitting error O(X dt), some 7e-4 over a 60 s period).
 - the transport period: the members are moved every `every` control periods, over the time since
   they were last moved (sensed every period meanwhile). A member's transport costs one kernel
   substep at least, however short the period; at the Unije template's 3 s a substep moves m by
   some 3 % of a cell, so that 20 periods (60 s, three quarters of a cell at 0.5 m/s, within the
   weno5 Courant limit) take as many substeps as stability needs instead of twenty times more.
   Meanwhile m lags the flow by at most every x dt (some 10 m at the template's 0.15-0.2 m/s,
-  30 m at 0.5 m/s, against a 160 m x 90 m camera footprint). `every` divides the steps between
-  written times, so a written m is moved up to its time.
+  30 m at 0.5 m/s, against a 160 m x 90 m camera footprint); a time written between two moves holds
+  m as last moved, with that time in its state (`since`), so that a resume goes on exactly (on the
+  templates the written times fall on moves). The run's last step moves them too.
 
 The sum of the members is m for the potential, the report, eta and POS; the budget is kept per
 member (detected, outflow) and in total (`Estimator`). Units: m, s; m in 1/m^2.

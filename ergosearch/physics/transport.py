@@ -345,7 +345,9 @@ class Transport:
         if D == 0 or dt <= 0:
             return np.asarray(m, dtype=float).copy(), 0.0
         n = max(1, math.ceil(_substeps_needed(dt, D * self._csum_max)))
-        mm, out = self._weno.diffuse(np.asarray(m, dtype=float), float(t), dt / n, n, self.times, float(D), self._tiny)
+        with self.choice.timed(n):  # the same thread rule as the advection (and its measure of the time)
+            mm, out = self._weno.diffuse(np.asarray(m, dtype=float), float(t), dt / n, n, self.times, float(D),
+                                         self._tiny)
         return mm, out / self.thickness
 
     def _advance(self, m: np.ndarray, t: float, h: float, n: int, D: float) -> tuple[np.ndarray, float]:

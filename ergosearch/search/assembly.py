@@ -70,10 +70,9 @@ MEMBER_PERIOD = 60.0  # s: the members are moved every this long at most (`physi
 
 
 def member_period(steps: Steps) -> int:
-    """Every how many control periods the members are moved: the largest divisor of the steps
-    between written times that keeps the period within MEMBER_PERIOD (1 if dt is longer)."""
-    w = steps.write_every
-    return max([n for n in range(1, w + 1) if w % n == 0 and n * steps.dt <= MEMBER_PERIOD + 1e-9], default=1)
+    """Every how many control periods the members are moved: as many as fit in MEMBER_PERIOD (at
+    least 1), from dt alone, so that the written times (control.write_interval) change no number."""
+    return max(1, int(MEMBER_PERIOD / steps.dt + 1e-9))
 
 
 def start_budget(case: Case, setup: RunSetup) -> MassBudget:

@@ -136,7 +136,8 @@ def _members_D(setup: RunSetup, horizon: float) -> float:
     f = setup.forcing
     if f.members is None:
         return 0.0
-    return leeway_diffusion(f.obj, f.mean_wind, 0.0, horizon, f.members.members.rate)
+    born = float(f.members.grid[0])  # when the coefficients were drawn (an OpenDrift file's: before t0)
+    return leeway_diffusion(f.obj, f.mean_wind, setup.t0 - born, setup.t0 + horizon - born, f.members.members.rate)
 
 
 def box_loss_before_takeoff(case: Case, setup: RunSetup, n: int = N_POINTS, seed: int = SEED) -> BoxLoss:

@@ -96,7 +96,7 @@ class Diffusion:
         """One line: D and its parts, for the CLI and the report."""
         parts = f"{self.setup:g} m^2/s from {self.source}"
         if not self.compensated:
-            return f"D = 0 m^2/s ({parts}: no compensation, the leeway's spread included)"
+            return f"D = 0 m^2/s ({parts}: no compensation, a leeway's spread included)"
         if self.leeway:
             parts += f" + {self.leeway:.4g} m^2/s from the leeway's spread"
         if self.members:
@@ -168,7 +168,8 @@ class RunSetup:
 
     @property
     def D(self) -> float:
-        """The D the run transports m with, m^2/s (the set-up's and the leeway's)."""
+        """The D every cell of m is transported with, m^2/s: the set-up's, plus the leeway's where m is one
+        field (particles, static); the Leeway members add their own growing D (`forcing.members`)."""
         return self.diffusion.total
 
     @property

@@ -102,7 +102,7 @@ def test_a_case_from_the_real_file_takes_its_objects_coefficients(tmp_path):
     for i, j in zip(water, d.argmin(axis=1)):
         same = np.flatnonzero(d[list(water).index(i)] < 1e-6)
         assert np.any(np.isclose(search.world.leeway.eps_d[i], eps[same], atol=1e-5))
-    assert search.setup.forcing.D > 0
+    assert search.setup.forcing.members is not None and search.setup.forcing.members.residual_D(11000.0, 60.0) > 0
     summary = search.run(restart=True)
     assert summary.time == 11400.0
     # the same case told the objects are rafts is refused, naming the file's class

@@ -62,7 +62,10 @@ def test_person_in_water_members_merge_the_two_sides():
     M = leeway_members(leeway_class("PIW-1"), jibe_rate(0.04), classes=2)
     assert len(M) == 8 and M.pairs == ((0, 4), (1, 5), (2, 6), (3, 7))
     np.testing.assert_allclose(M.weights, 0.125)
-    assert "8 members" in M.describe()
+    assert "8 members (2 crosswind slopes" in M.describe()
+    raft = leeway_members(leeway_class("LIFE-RAFT-DB-10"), jibe_rate(0.04), classes=3)
+    slopes = len(set(np.round(raft.coefficients.cw_slope, 9)))
+    assert f"{len(raft)} members ({slopes} crosswind slopes" in raft.describe() and slopes == 4  # +-0.45, +-0.62
     assert 0 < M.residual[0] < 0.5 * 9.4 ** 2  # the mean within-half variance of a normal is 1 - 2/pi of it
 
 

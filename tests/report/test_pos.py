@@ -52,11 +52,22 @@ def _page_data(page: Path) -> dict:
     return json.loads(s[i:s.index(";\nconst TILES")])
 
 
+def _words(text: str) -> str:
+    """The words of a table's rows in order, without its lines and wrapping (one row's cells side by
+    side stay side by side in a wide console; in a narrow one a cell wraps: compare the cells' words)."""
+    import re
+
+    return " ".join(re.sub(r"[│┃┌┐└┘├┤┬┴┼─━]", " ", text).split())
+
+
 def _labels(fig) -> list[str]:
     return fig.axes[0].get_legend_handles_labels()[1]
 
 
-def test_the_report_gives_pos_with_the_share_that_left(drift):
+def test_the_report_gives_pos_with_the_share_that_left(drift, monkeypatch):
+    from ergosearch import cli
+
+    monkeypatch.setattr(cli.console, "width", 200)  # the console was made at import, from that moment's COLUMNS
     out = runner.invoke(app, ["report", str(drift), "--html"], env={"COLUMNS": "200"})
     assert out.exit_code == 0, out.output
     run = Run(drift)
@@ -69,9 +80,10 @@ def test_the_report_gives_pos_with_the_share_that_left(drift):
     assert js["crew_line"] == (f"POS {pos:.3f} (the share of the probability found); eta {eta:.3f} counts the "
                                f"{eta - pos:.3f} that left the box")
     assert js["outflow_at_first_takeoff"] == 0.0 and js["box_loss_line"] is None  # the search began at the loss
-    table = " ".join(out.output.split())
-    assert f"│ POS (the crew's figure) │ {pos:.4f} (the share of the probability found) │" in table
-    assert f"│ eta (survey accomplishment) │ {eta:.4f} (counts the {eta - pos:.4f} that left the box as covered)" in table
+    # the table's words, whatever the console's width (a narrow one wraps a cell over several lines)
+    table = _words(out.output)
+    assert _words(f"POS (the crew's figure) {pos:.4f} (the share of the probability found)") in table
+    assert _words(f"eta (survey accomplishment) {eta:.4f} (counts the {eta - pos:.4f} that left the box as covered)") in table
 
 
 def test_the_figures_draw_pos_beside_eta(drift):

@@ -13,9 +13,12 @@ code writes all of them byte for byte."""
 
 from __future__ import annotations
 
+import os
 import shutil
 import sys
 from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_CORETYPE", "Haswell")  # the kernels the tables were made with (tests/conftest.py)
 
 HERE = Path(__file__).resolve().parent
 TABLES = ("metrics.csv", "agents.csv", "targets.csv")
