@@ -490,8 +490,11 @@ def sweep(
 
 
 def main() -> None:  # pragma: no cover
-    app()
+    try:
+        app()
+    except KeyboardInterrupt:  # a SIGINT after the command's own handling, as it exits: 130, no traceback
+        sys.exit(130)
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(app())
+    main()

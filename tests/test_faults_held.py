@@ -177,6 +177,7 @@ def interrupt(case: Path, sig: int, moment: tuple[str, float, float], ref: Ref, 
                     time.sleep(0.001 if n >= 0 else 0.005)  # finer once the loop has begun
                 time.sleep(delay)
             assert proc.poll() is None, f"the run ended before the moment {moment}: {log.read_text()[-2000:]}"
+            finished = rows(metrics) >= N_STEPS + 1  # its loop already done: only the exit was left to interrupt
             proc.send_signal(sig)
             proc.wait(timeout=120)
         finally:
@@ -187,8 +188,10 @@ def interrupt(case: Path, sig: int, moment: tuple[str, float, float], ref: Ref, 
     log.unlink()
     if sig == signal.SIGTERM:  # no handler: the kernel ends it
         assert proc.returncode == -signal.SIGTERM, text[-2000:]
-    elif kind == "loop":  # KeyboardInterrupt inside the command: typer's exit 130, no traceback
+    elif kind == "loop" and not finished:  # KeyboardInterrupt inside the command: typer's exit 130, no traceback
         assert proc.returncode == 130 and "Traceback" not in text, text[-2000:]
+    elif kind == "loop":  # signalled as it exited (a fast machine): the run is whole, whatever its exit
+        assert proc.returncode in (0, 130, -signal.SIGINT), text[-2000:]
     else:  # possibly still in Python's imports: KeyboardInterrupt's traceback there
         assert proc.returncode != 0, f"not interrupted: {text[-2000:]}"
 
