@@ -82,6 +82,7 @@ class Diffusion:
     leeway: float = 0.0
     members: str = ""
     residual: float = 0.0
+    wind: bool = False  # a Leeway object drifts in a wind (what "no compensation" also turns off)
 
     @property
     def total(self) -> float:
@@ -96,7 +97,8 @@ class Diffusion:
         """One line: D and its parts, for the CLI and the report."""
         parts = f"{self.setup:g} m^2/s from {self.source}"
         if not self.compensated:
-            return f"D = 0 m^2/s ({parts}: no compensation, a leeway's spread included)"
+            also = ", the leeway's spread included" if self.wind else ""
+            return f"D = 0 m^2/s ({parts}: no compensation{also})"
         if self.leeway:
             parts += f" + {self.leeway:.4g} m^2/s from the leeway's spread"
         if self.members:
@@ -156,7 +158,7 @@ class RunSetup:
         mem = forcing.members
         steps = Steps.of(s)
         diff = Diffusion(d, source, forcing.D, mem.members.describe() if mem else "",
-                         mem.residual_D(steps.end - steps.dt, steps.dt) if mem else 0.0)
+                         mem.residual_D(steps.end - steps.dt, steps.dt) if mem else 0.0, forcing.obj is not None)
         origin, note = target_origin(case, s, domain)
         return cls(settings=MappingProxyType(s), steps=steps, method=s["control"]["method"], domain=domain,
                    base=mission_base(s, domain), n_agents=int(ag["count"]), speed=float(ag["speed"]),

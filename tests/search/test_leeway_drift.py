@@ -103,7 +103,9 @@ def test_the_run_says_where_its_spread_comes_from(run):
     assert "18 members" in search.setup.diffusion.describe() and search.setup.D == pytest.approx(D_SET)
     off = Search(run, effective_settings(run, None, ["transport.D=0"]))
     assert off.setup.forcing.members is None and off.setup.forcing.D == 0 and off.setup.D == 0
-    assert "no compensation" in off.setup.diffusion.describe()
+    assert "no compensation, the leeway's spread included" in off.setup.diffusion.describe()
+    from ergosearch.search.runsetup import Diffusion
+    assert "leeway" not in Diffusion(0.0, "DT").describe()  # a run without a leeway is not told of one
 
 
 def test_a_constant_current_adds_to_the_leeway(tmp_path):
