@@ -90,15 +90,26 @@ def _classes(dist, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return means, np.full(n, 1.0 / n), varis
 
 
-def _axis_classes(dist, n: int, resid: float) -> tuple[np.ndarray, np.ndarray]:
+def _axis_classes(dist, classes: tuple[np.ndarray, np.ndarray, np.ndarray], resid: float
+                  ) -> tuple[np.ndarray, np.ndarray]:
     """Class centres (n,) of an axis's error (cm/s) spread so that they hold its variance less the
-    isotropic residual `resid`, and their probabilities."""
-    c, w, _ = _classes(dist, n)
+    isotropic residual `resid`, and their probabilities (`classes`: `_classes(dist, n)`)."""
+    if dist is None:
+        return np.zeros(1), np.ones(1)
+    c, w, _ = classes
     mean = float(dist.mean())
     spread = float(np.dot(w, (c - mean) ** 2))
     hold = max(0.0, float(dist.var()) - resid)
     scale = math.sqrt(hold / spread) if spread > 0 else 0.0
     return mean + scale * (c - mean), w
+
+
+def _axis(dist, n: int) -> tuple[tuple | None, float]:
+    """An axis's n classes (`_classes`; None without spread) and their mean within-class variance."""
+    if dist is None:
+        return None, 0.0
+    c = _classes(dist, n)
+    return c, float(np.dot(c[1], c[2]))
 
 
 def leeway_members(obj: LeewayClass, jibe_rate: float, classes: int = 3, flipped: float = 0.0) -> LeewayMembers:
@@ -109,14 +120,15 @@ def leeway_members(obj: LeewayClass, jibe_rate: float, classes: int = 3, flipped
         raise ValueError(f"the Leeway members need at least one class per axis, got {classes}")
     n = int(classes)
     down = _downwind(obj)
+    down_classes, down_within = _axis(down, n)  # the same for both sides
     rows: dict[tuple, list] = {}  # (slope, offset, eps_d, eps_c, residual) -> [weight, label]
     pairs_raw = []
     for o in (0, 1):
         cross = norm(0.0, obj.cw_std[o]) if obj.cw_std[o] > 0 else None
-        # the isotropic residual: the mean within-class variance of the two axes
-        resid = 0.5 * (_within(down, n) + (_within(cross, n) if cross is not None else 0.0))
-        cd, wd = _axis_classes(down, n, resid) if down is not None else (np.zeros(1), np.ones(1))
-        cc, wc = _axis_classes(cross, n, resid) if cross is not None else (np.zeros(1), np.ones(1))
+        cross_classes, cross_within = _axis(cross, n)
+        resid = 0.5 * (down_within + cross_within)  # the isotropic residual: the mean within-class variance
+        cd, wd = _axis_classes(down, down_classes, resid)
+        cc, wc = _axis_classes(cross, cross_classes, resid)
         side_keys = []
         for sign, share in ((1.0, 1.0 - flipped), (-1.0, flipped)):
             keys = []
@@ -145,14 +157,6 @@ def _downwind(obj: LeewayClass):
     if obj.dw_std <= 0:
         return None
     return truncnorm(-20.0 * obj.dw_slope / obj.dw_std, np.inf, loc=0.0, scale=obj.dw_std)
-
-
-def _within(dist, n: int) -> float:
-    """The mean within-class variance of n classes of equal probability (cm/s)^2."""
-    if dist is None:
-        return 0.0
-    _, w, v = _classes(dist, n)
-    return float(np.dot(w, v))
 
 
 def error_velocity(wind: np.ndarray) -> np.ndarray:
